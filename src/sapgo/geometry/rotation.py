@@ -1,0 +1,90 @@
+"""The ω-φ-κ rotation matrix of the seeds.
+
+``M = R3(κ) · R2(φ) · R1(ω)`` with the element definitions of Wong (1974),
+Eq. (4.1)::
+
+    m11 =  cos φ cos κ    m12 = cos ω sin κ + sin ω sin φ cos κ    m13 = sin ω sin κ − cos ω sin φ cos κ
+    m21 = −cos φ sin κ    m22 = cos ω cos κ − sin ω sin φ sin κ    m23 = sin ω cos κ + cos ω sin φ sin κ
+    m31 =  sin φ          m32 = −sin ω cos φ                       m33 = cos ω cos φ
+
+M rotates ground-parallel axes into the model (or camera) axes: a ground
+vector ``d`` has model components ``M d``. Angles in radians.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _elementary(omega: np.ndarray, phi: np.ndarray, kappa: np.ndarray):
+    co, so = np.cos(omega), np.sin(omega)
+    cp, sp = np.cos(phi), np.sin(phi)
+    ck, sk = np.cos(kappa), np.sin(kappa)
+    one, zero = np.ones_like(co), np.zeros_like(co)
+    R1 = np.stack([np.stack([one, zero, zero], -1), np.stack([zero, co, so], -1),
+                   np.stack([zero, -so, co], -1)], -2)
+    R2 = np.stack([np.stack([cp, zero, -sp], -1), np.stack([zero, one, zero], -1),
+                   np.stack([sp, zero, cp], -1)], -2)
+    R3 = np.stack([np.stack([ck, sk, zero], -1), np.stack([-sk, ck, zero], -1),
+                   np.stack([zero, zero, one], -1)], -2)
+    dR1 = np.stack([np.stack([zero, zero, zero], -1), np.stack([zero, -so, co], -1),
+                    np.stack([zero, -co, -so], -1)], -2)
+    dR2 = np.stack([np.stack([-sp, zero, -cp], -1), np.stack([zero, zero, zero], -1),
+                    np.stack([cp, zero, -sp], -1)], -2)
+    dR3 = np.stack([np.stack([-sk, ck, zero], -1), np.stack([-ck, -sk, zero], -1),
+                    np.stack([zero, zero, zero], -1)], -2)
+    return R1, R2, R3, dR1, dR2, dR3
+
+
+def rotation_matrix(omega, phi, kappa) -> np.ndarray:
+    """M(ω, φ, κ) of Eq. (4.1).
+
+    Parameters
+    ----------
+    omega, phi, kappa : float or ndarray of shape (n,)
+        Radians.
+
+    Returns
+    -------
+    ndarray, shape (3, 3) or (n, 3, 3)
+    """
+    R1, R2, R3, *_ = _elementary(*np.broadcast_arrays(*np.asarray([omega, phi, kappa])))
+    return R3 @ R2 @ R1
+
+
+def rotation_matrix_derivatives(omega, phi, kappa) -> tuple[np.ndarray, np.ndarray]:
+    """M and its partial derivatives.
+
+    Returns
+    -------
+    M : ndarray, shape (..., 3, 3)
+    dM : ndarray, shape (..., 3, 3, 3)
+        ``dM[..., a, :, :] = ∂M/∂(ω, φ, κ)[a]``.
+    """
+    R1, R2, R3, dR1, dR2, dR3 = _elementary(*np.broadcast_arrays(*np.asarray([omega, phi, kappa])))
+    M = R3 @ R2 @ R1
+    dM = np.stack([R3 @ R2 @ dR1, R3 @ dR2 @ R1, dR3 @ R2 @ R1], axis=-3)
+    return M, dM
+
+
+def angles_from_matrix(M: np.ndarray) -> np.ndarray:
+    """(ω, φ, κ) in radians of a rotation matrix of the form of Eq. (4.1).
+
+    φ is returned in [−π/2, π/2], ω and κ in (−π, π]. At φ = ±90° (gimbal
+    lock) only ω ± κ is defined; κ is then set to 0.
+
+    Parameters
+    ----------
+    M : ndarray, shape (..., 3, 3)
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+    """
+    M = np.asarray(M, dtype=float)
+    phi = np.arcsin(np.clip(M[..., 2, 0], -1.0, 1.0))
+    cphi = np.hypot(M[..., 0, 0], M[..., 1, 0])
+    lock = cphi < 1e-12
+    omega = np.where(lock, np.arctan2(M[..., 1, 2], M[..., 1, 1]), np.arctan2(-M[..., 2, 1], M[..., 2, 2]))
+    kappa = np.where(lock, 0.0, np.arctan2(-M[..., 1, 0], M[..., 0, 0]))
+    return np.stack([omega, phi, kappa], axis=-1)

@@ -1,0 +1,396 @@
+"""Gauss–Newton (optionally damped) with the seeds' iteration report.
+
+The loop is that of Wong (1974) §2.2: solve the normal equations for the
+corrections Δ, apply them, recompute σ0, and stop when σ0 has stabilised
+(``|m0_i − m0_(i−1)| < 0.01 σ0``) or the corrections are negligible compared
+with the standard errors they would be judged by. Every iteration's corrections
+and σ0 are kept, and the validity of σ0²N⁻¹ is judged at the end by comparing
+the last corrections with the standard errors (§3.3.3, conclusions 1 and 4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from ..errors import RankDeficiencyError
+from ._problem import Problem
+
+Scale = Literal["a posteriori", "a priori"]
+SCALES = ("a posteriori", "a priori")
+
+
+@dataclass
+class Iteration:
+    """One line of the iteration report.
+
+    Attributes
+    ----------
+    number : int
+        0 for the initial values, then 1, 2, …
+    sigma0 : float
+        Computed standard error of unit weight m0 after this iteration's
+        corrections were applied (NaN when the redundancy is zero).
+    cost : float
+        ``vᵀ Σ⁻¹ v`` after the corrections.
+    corrections : ndarray, shape (n_unknowns,) or None
+        The corrections Δ applied in this iteration (None for iteration 0).
+    max_correction_ratio : float
+        ``max_k |Δ_k| / σ_k`` with σ_k the a posteriori standard error at the
+        start of the iteration.
+    damping : float
+        Levenberg–Marquardt damping λ used (0 for plain Gauss–Newton).
+    """
+
+    number: int
+    sigma0: float
+    cost: float
+    corrections: np.ndarray | None
+    max_correction_ratio: float
+    damping: float = 0.0
+
+
+class _Factor:
+    """SVD of the column-equilibrated whitened Jacobian ``J D = U S Vᵀ``.
+
+    Equilibration makes the rank test independent of parameter units; the SVD
+    is used instead of a Cholesky of N so that badly conditioned problems (the
+    NIST ones) keep all the digits the data carry.
+    """
+
+    def __init__(self, J: np.ndarray, labels: list[str], rcond: float) -> None:
+        n, p = J.shape
+        norms = np.linalg.norm(J, axis=0)
+        untouched = np.flatnonzero(~(norms > 0))
+        if untouched.size:
+            names = [labels[i] for i in untouched]
+            raise RankDeficiencyError(
+                f"{len(names)} unknown(s) not touched by any observation: " + _short(names),
+                [[(nm, 1.0)] for nm in names])
+        self.D = 1.0 / norms
+        U, s, Vt = np.linalg.svd(J * self.D, full_matrices=p > n)
+        s_full = np.zeros(p)
+        s_full[:s.size] = s
+        small = s_full <= rcond * s_full[0]
+        if np.any(small):
+            null = Vt[small]
+            directions = []
+            for v in null:
+                order = np.argsort(-np.abs(v))
+                keep = [i for i in order if abs(v[i]) >= 0.1 * np.abs(v).max()]
+                directions.append([(labels[i], float(v[i] / np.abs(v).max())) for i in keep])
+            text = "; ".join(_short([nm for nm, _ in d]) for d in directions)
+            raise RankDeficiencyError(
+                f"normal equations singular: {int(small.sum())} undetermined direction(s) "
+                f"(condition limit {rcond:g}); parameters involved: {text}", directions)
+        self.U = U[:, :p] if U.shape[1] > p else U
+        self.s = s
+        self.Vt = Vt[:s.size]
+        self.condition = float(s[0] / s[-1])
+
+    def step(self, r: np.ndarray, lam: float = 0.0) -> np.ndarray:
+        g = self.U.T @ r
+        coef = g / self.s if lam == 0.0 else self.s * g / (self.s ** 2 + lam)
+        return -self.D * (self.Vt.T @ coef)
+
+    def inverse(self) -> np.ndarray:
+        """``N⁻¹ = (Jᵀ J)⁻¹`` in the parameters' own units."""
+        A = (self.Vt.T / self.s) * self.D[:, None]
+        return A @ A.T
+
+
+def _short(names: list[str], limit: int = 12) -> str:
+    if len(names) <= limit:
+        return ", ".join(names)
+    return ", ".join(names[:limit]) + f", … ({len(names) - limit} more)"
+
+
+@dataclass
+class LeastSquaresResult:
+    """Outcome of :func:`solve`.
+
+    Standard errors are available under two scalings, always labelled:
+
+    * ``"a priori"``: ``σ0² N⁻¹`` with the assumed σ0 — what the stated
+      observation covariances alone imply;
+    * ``"a posteriori"``: ``m0² N⁻¹`` with the computed σ0 — what the seeds'
+      programs printed.
+
+    Attributes
+    ----------
+    status : str
+        ``"converged"``, ``"max_iterations"``, ``"oscillating"`` or ``"diverging"``.
+    message : str
+        One sentence saying why the iteration stopped.
+    history : list of Iteration
+    sigma0_apriori, sigma0 : float
+        Assumed and computed standard error of unit weight (same units).
+    redundancy : int
+        Observations minus unknowns.
+    n_observations, n_unknowns : int
+    labels : list of str
+        ``"set[id].component"`` of every unknown, the order of all vectors.
+    x : ndarray, shape (n_unknowns,)
+    N_inv : ndarray, shape (n_unknowns, n_unknowns)
+        ``(Bᵀ Σ⁻¹ B)⁻¹``, i.e. the a priori covariance.
+    values : dict of str to ndarray
+        Adjusted values of every parameter set, fixed components included.
+    residuals : dict of str to ndarray
+        ``f(x) − l`` per observation group, shape (n, m).
+    condition : float
+        Condition number of the equilibrated Jacobian at the solution.
+    warnings : list of str
+    """
+
+    problem: Problem
+    status: str
+    message: str
+    history: list[Iteration]
+    sigma0_apriori: float
+    sigma0: float
+    redundancy: int
+    n_observations: int
+    n_unknowns: int
+    labels: list[str]
+    x: np.ndarray
+    N_inv: np.ndarray
+    values: dict[str, np.ndarray]
+    residuals: dict[str, np.ndarray]
+    condition: float
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def iterations(self) -> int:
+        return self.history[-1].number
+
+    @property
+    def cost(self) -> float:
+        return self.history[-1].cost
+
+    @property
+    def variance_factor(self) -> float:
+        """``(m0/σ0)²``; 1 when the redundancy is zero (nothing to estimate it from)."""
+        if self.redundancy <= 0:
+            return 1.0
+        return (self.sigma0 / self.sigma0_apriori) ** 2
+
+    def _factor(self, scale: Scale) -> float:
+        if scale not in SCALES:
+            raise ValueError(f"scale must be one of {SCALES}, got {scale!r}")
+        return self.variance_factor if scale == "a posteriori" else 1.0
+
+    def covariance(self, scale: Scale = "a posteriori") -> np.ndarray:
+        """Covariance of the unknowns, shape (n_unknowns, n_unknowns)."""
+        return self._factor(scale) * self.N_inv
+
+    def covariance_of(self, selection: list[tuple[str, int]],
+                      scale: Scale = "a posteriori") -> np.ndarray:
+        """Joint covariance of whole blocks, fixed components as zero rows.
+
+        Parameters
+        ----------
+        selection : list of (set name, block index)
+
+        Returns
+        -------
+        ndarray, shape (K, K) with K the summed block sizes, in selection order.
+        """
+        index = self.problem.unknown_index()
+        cols = np.concatenate([index[s][i] for s, i in selection])
+        C = np.zeros((cols.size, cols.size))
+        free = cols >= 0
+        C[np.ix_(free, free)] = self.covariance(scale)[np.ix_(cols[free], cols[free])]
+        return C
+
+    def block_covariances(self, set_name: str, scale: Scale = "a posteriori") -> np.ndarray:
+        """Covariance of every block of a set, shape (n_blocks, size, size)."""
+        idx = self.problem.unknown_index()[set_name]
+        C = self.covariance(scale)
+        out = np.zeros(idx.shape + (idx.shape[1],))
+        free = idx >= 0
+        safe = np.where(free, idx, 0)
+        out[:] = C[safe[:, :, None], safe[:, None, :]]
+        out *= free[:, :, None] & free[:, None, :]
+        return out
+
+    def std(self, set_name: str, scale: Scale = "a posteriori") -> np.ndarray:
+        """Standard errors of a set, shape (n_blocks, size); 0 for fixed components."""
+        return np.sqrt(np.diagonal(self.block_covariances(set_name, scale), axis1=1, axis2=2))
+
+    @property
+    def last_correction(self) -> np.ndarray:
+        """Corrections of the last iteration, shape (n_unknowns,)."""
+        for it in reversed(self.history):
+            if it.corrections is not None:
+                return it.corrections
+        return np.zeros(self.n_unknowns)
+
+    def validity(self, scale: Scale = "a posteriori") -> np.ndarray:
+        """Wong's test: True where ``|last correction| > σ`` (σ not trustworthy)."""
+        sd = np.sqrt(np.diag(self.covariance(scale)))
+        return np.abs(self.last_correction) > sd
+
+    def validity_summary(self, scale: Scale = "a posteriori") -> str:
+        """One sentence for the top of a report."""
+        flagged = self.validity(scale)
+        head = "" if self.converged else f"iteration {self.status.replace('_', ' ')}; "
+        if not flagged.any():
+            return head + ("σ reliable by Wong's test: every last correction is below its standard error"
+                           if self.iterations else "no iteration was made")
+        names = [self.labels[i] for i in np.flatnonzero(flagged)]
+        return head + (f"σ NOT reliable for {len(names)} of {self.n_unknowns} unknowns (last correction "
+                       f"exceeds σ): " + _short(names))
+
+
+def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marquardt"] = "gauss-newton",
+          max_iterations: int = 50, sigma0_rtol: float | None = 0.01,
+          correction_tol: float | None = 1e-3, rcond: float = 1e-12,
+          oscillation_window: int = 4) -> LeastSquaresResult:
+    """Adjust a problem by iterated least squares.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its parameter values are the initial approximations; they are replaced
+        by the adjusted values.
+    method : {"gauss-newton", "levenberg-marquardt"}
+        Plain Gauss–Newton applies every correction, as the seeds' programs
+        did, so oscillation and divergence show. Levenberg–Marquardt (Marquardt
+        scaling, Nielsen's damping update) accepts only steps that lower the
+        cost; use it from poor starting values.
+    max_iterations : int
+    sigma0_rtol : float or None
+        Stop when ``|m0_i − m0_(i−1)| < sigma0_rtol · σ0`` (the seeds' rule,
+        σ0 being the a priori value). None disables the rule.
+    correction_tol : float or None
+        Stop when every correction is below ``correction_tol`` times its a
+        posteriori standard error. None disables the rule.
+    rcond : float
+        Singular values of the equilibrated Jacobian below ``rcond`` times the
+        largest are a rank defect, reported with the parameters involved.
+    oscillation_window : int
+        Number of consecutive iterations whose corrections reverse direction
+        (and whose cost does not fall) before Gauss–Newton stops as oscillating.
+
+    Returns
+    -------
+    LeastSquaresResult
+
+    Raises
+    ------
+    RankDeficiencyError
+        If the normal equations are singular; names the parameters of every
+        undetermined direction.
+    """
+    if method not in ("gauss-newton", "levenberg-marquardt"):
+        raise ValueError(f"unknown method {method!r}")
+    if max_iterations < 0:
+        raise ValueError("max_iterations must be >= 0")
+    labels = problem.unknown_labels()
+    x = problem.get_vector()
+    r, J = problem.linearize()
+    n, p = J.shape
+    redundancy = n - p
+    s0 = problem.sigma0
+
+    def m0_of(cost: float) -> float:
+        return s0 * np.sqrt(cost / redundancy) if redundancy > 0 else float("nan")
+
+    def scale_of(cost: float) -> float:
+        return cost / redundancy if redundancy > 0 and cost > 0 else 1.0
+
+    cost = float(r @ r)
+    history = [Iteration(0, m0_of(cost), cost, None, float("nan"))]
+    status, message = "max_iterations", f"stopped after the iteration limit ({max_iterations})"
+    warnings: list[str] = []
+    lam, nu = None, 2.0
+    factor = _Factor(J, labels, rcond)
+    reversals = 0
+    best_cost = cost
+
+    for it in range(1, max_iterations + 1):
+        sd = np.sqrt(np.diag(factor.inverse()) * scale_of(cost))
+        if method == "gauss-newton":
+            dx = factor.step(r)
+            problem.set_vector(x + dx)
+            r_new, J_new = problem.linearize()
+            damping = 0.0
+        else:
+            if lam is None:
+                lam = 1e-3 * float(factor.s[0] ** 2)
+            while True:
+                dx = factor.step(r, lam)
+                problem.set_vector(x + dx)
+                r_try, _ = problem.linearize(jacobian=False)
+                c_try = float(r_try @ r_try) if np.all(np.isfinite(r_try)) else np.inf
+                predicted = cost - float(np.sum((r + (J @ dx)) ** 2))
+                rho = (cost - c_try) / predicted if predicted > 0 else -1.0
+                if rho > 0:
+                    lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                    nu = 2.0
+                    break
+                lam *= nu
+                nu *= 2.0
+                if lam > 1e16 * float(factor.s[0] ** 2) or not np.isfinite(lam):
+                    break
+            if rho <= 0:
+                problem.set_vector(x)
+                status, message = "converged", "no correction lowers the cost any further (at a minimum to machine precision)"
+                break
+            damping = lam
+            r_new, J_new = problem.linearize()
+        cost_new = float(r_new @ r_new)
+        ratio = float(np.max(np.abs(dx) / np.where(sd > 0, sd, np.inf))) if p else 0.0
+        history.append(Iteration(it, m0_of(cost_new), cost_new, dx.copy(), ratio, damping))
+        if not np.all(np.isfinite(r_new)) or not np.all(np.isfinite(J_new)):
+            status, message = "diverging", f"residuals became non-finite in iteration {it}"
+            problem.set_vector(x)
+            history.pop()
+            break
+        prev_dx = history[-2].corrections
+        if prev_dx is not None and method == "gauss-newton":
+            cosang = float(dx @ prev_dx) / (np.linalg.norm(dx) * np.linalg.norm(prev_dx) + 1e-300)
+            reversals = reversals + 1 if (cosang < -0.5 and cost_new >= 0.999 * best_cost) else 0
+        x, r, J, cost = x + dx, r_new, J_new, cost_new
+        best_cost = min(best_cost, cost)
+        factor = _Factor(J, labels, rcond)
+
+        rule_s0 = (sigma0_rtol is not None and redundancy > 0
+                   and abs(history[-1].sigma0 - history[-2].sigma0) < sigma0_rtol * s0)
+        rule_dx = correction_tol is not None and ratio < correction_tol
+        if rule_s0 or rule_dx:
+            status = "converged"
+            message = (f"σ0 changed by less than {sigma0_rtol:g}·σ0 in iteration {it}" if rule_s0 else
+                       f"all corrections below {correction_tol:g}·σ in iteration {it}")
+            break
+        if method == "gauss-newton":
+            if cost > 1e6 * best_cost or (it >= 3 and all(
+                    history[-k].cost > 1.5 * history[-k - 1].cost for k in (1, 2, 3))):
+                status, message = "diverging", f"the cost grew in every one of the last iterations (iteration {it})"
+                break
+            if reversals >= oscillation_window:
+                status = "oscillating"
+                message = (f"corrections reversed direction in {reversals} consecutive iterations "
+                           f"without lowering σ0 (iteration {it})")
+                break
+
+    last = history[-1]
+    if status == "converged" and len(history) >= 3 and history[-1].corrections is not None:
+        a, b = history[-1].corrections, history[-2].corrections
+        if b is not None and float(a @ b) < -0.5 * np.linalg.norm(a) * np.linalg.norm(b) and last.max_correction_ratio > 1:
+            warnings.append("σ0 settled while the corrections still alternate in sign (oscillation)")
+    if redundancy <= 0:
+        warnings.append("redundancy is zero: σ0 cannot be estimated; a posteriori σ equal the a priori ones")
+    N_inv = factor.inverse()
+    return LeastSquaresResult(
+        problem=problem, status=status, message=message, history=history,
+        sigma0_apriori=s0, sigma0=m0_of(cost), redundancy=redundancy, n_observations=n,
+        n_unknowns=p, labels=labels, x=problem.get_vector(), N_inv=N_inv,
+        values={k: ps.values.copy() for k, ps in problem.parameter_sets.items()},
+        residuals=problem.residuals(), condition=factor.condition, warnings=warnings)

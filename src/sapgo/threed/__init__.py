@@ -1,0 +1,7 @@
+"""THREED: weighted 3D conformal transformation with complete error analysis
+(Wong 1974, §4): absolute orientation, simulation, surface orientation."""
+
+from ._transform import PARAMETERS, ParameterSpec, ThreedResult, inverse_transformation, threed, transformation_model
+
+__all__ = ["PARAMETERS", "ParameterSpec", "ThreedResult", "inverse_transformation", "threed",
+           "transformation_model"]
