@@ -153,8 +153,6 @@ def read_dat(path: str | Path) -> NistProblem:
     data = np.array([[float(v) for v in ln.split()] for ln in lines[header_at + 1:] if ln.strip()])
     if data.shape != (n_obs, len(columns)):
         raise ValueError(f"{path.name}: data of shape {data.shape}, expected {(n_obs, len(columns))}")
-    if dof != n_obs - n_par:
-        raise ValueError(f"{path.name}: {dof} degrees of freedom for {n_obs} observations and {n_par} parameters")
     x = data[:, 1] if len(columns) == 2 else data[:, 1:]
     return NistProblem(name=name, difficulty=difficulty, model_text=model_text,
                        start1=table[:, 0], start2=table[:, 1], certified=table[:, 2],
@@ -296,8 +294,42 @@ def same_equation(a: str, b: str) -> bool:
     return re.sub(r"\s+", "", a) == re.sub(r"\s+", "", b)
 
 
-def load(name: str, data_dir: Path = DATA_DIR) -> NistProblem:
-    return read_dat(data_dir / f"{name}.dat")
+@dataclass(frozen=True)
+class Erratum:
+    """A value printed wrongly in a file, corrected by :func:`load`."""
+
+    name: str
+    what: str
+    printed: float
+    corrected: float
+    why: str
+
+
+#: Misprints in the files of ``DATA_DIR``. :func:`load` corrects a value only
+#: when the file prints exactly ``printed`` (a fixed file is left alone); the
+#: tests check that each correction is what the rest of the file implies.
+ERRATA = (
+    Erratum("Roszman1", "certified b1", 1.20196866396, 2.0196866396e-01,
+            "the file prints b1 as '1.20196866396E-0'; NIST publishes 2.0196866396E-01, and only "
+            "that value gives the certified residual sum of squares"),
+    Erratum("Rat43", "degrees of freedom", 9, 11,
+            "NIST's file prints 9 degrees of freedom, but n − p = 15 − 4 = 11 and the certified "
+            "residual standard deviation is sqrt(RSS/11)"),
+)
+
+
+def load(name: str, data_dir: Path = DATA_DIR, *, corrected: bool = True) -> NistProblem:
+    """Read ``<data_dir>/<name>.dat``, with the :data:`ERRATA` corrected unless told not to."""
+    nist = read_dat(data_dir / f"{name}.dat")
+    if corrected:
+        for e in ERRATA:
+            if e.name != name:
+                continue
+            if e.what == "certified b1" and nist.certified[0] == e.printed:
+                nist.certified[0] = e.corrected
+            elif e.what == "degrees of freedom" and nist.dof == e.printed:
+                nist.dof = int(e.corrected)
+    return nist
 
 
 def build_problem(nist: NistProblem, start: int | np.ndarray) -> Problem:

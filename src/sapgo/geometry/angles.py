@@ -17,12 +17,12 @@ def arcsec_to_rad(a):
     return np.asarray(a) * ARCSEC
 
 
-def format_dms(angle_rad: float, decimals: int = 0, sign: bool = True) -> str:
+def format_dms(angle_rad: float, decimals: int = 0, sign: bool = True, degrees: bool = False) -> str:
     """Format an angle as degrees, minutes and seconds: ``-12°03'04.5"``.
 
     Rounding is done on the seconds, and carried into minutes and degrees.
-    Magnitudes below one degree drop the degrees (``3'53"``) as the seeds'
-    Table 13 prints standard errors.
+    Unless ``degrees`` is true, magnitudes below one degree drop the degrees
+    (``3'53"``) as the seeds' Table 13 prints standard errors.
     """
     total = round(abs(float(angle_rad)) / ARCSEC, decimals)
     d, rem = divmod(total, 3600.0)
@@ -35,5 +35,5 @@ def format_dms(angle_rad: float, decimals: int = 0, sign: bool = True) -> str:
         m -= 60
         d += 1
     sec = f"{s:0{3 + decimals if decimals else 2}.{decimals}f}"
-    text = (f"{int(d)}°{int(m):02d}'" if d else f"{int(m)}'") + f'{sec}"'
+    text = (f"{int(d)}°{int(m):02d}'" if d or degrees else f"{int(m)}'") + f'{sec}"'
     return ("-" if sign and angle_rad < 0 and total > 0 else "") + text

@@ -60,11 +60,18 @@ class _Factor:
     NIST ones) keep all the digits the data carry.
     """
 
-    def __init__(self, J: np.ndarray, labels: list[str], rcond: float) -> None:
+    def __init__(self, J: np.ndarray, labels: list[str], rcond: float, strict: bool = True) -> None:
         n, p = J.shape
         norms = np.linalg.norm(J, axis=0)
         untouched = np.flatnonzero(~(norms > 0))
-        if untouched.size:
+        # strict=False (Levenberg–Marquardt between iterates): a rank defect is
+        # recorded instead of raised, since the damped step is defined anyway;
+        # the factor at the solution is always strict.
+        self.deficient = False
+        if untouched.size and not strict:
+            norms = np.where(norms > 0, norms, 1.0)
+            self.deficient = True
+        elif untouched.size:
             names = [labels[i] for i in untouched]
             raise RankDeficiencyError(
                 f"{len(names)} unknown(s) not touched by any observation: " + _short(names),
@@ -74,7 +81,9 @@ class _Factor:
         s_full = np.zeros(p)
         s_full[:s.size] = s
         small = s_full <= rcond * s_full[0]
-        if np.any(small):
+        if np.any(small) and not strict:
+            self.deficient = True
+        elif np.any(small):
             null = Vt[small]
             directions = []
             for v in null:
@@ -88,7 +97,7 @@ class _Factor:
         self.U = U[:, :p] if U.shape[1] > p else U
         self.s = s
         self.Vt = Vt[:s.size]
-        self.condition = float(s[0] / s[-1])
+        self.condition = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
 
     def step(self, r: np.ndarray, lam: float = 0.0) -> np.ndarray:
         g = self.U.T @ r
@@ -310,12 +319,16 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     status, message = "max_iterations", f"stopped after the iteration limit ({max_iterations})"
     warnings: list[str] = []
     lam, nu = None, 2.0
-    factor = _Factor(J, labels, rcond)
+    strict = method == "gauss-newton"
+    factor = _Factor(J, labels, rcond, strict)
     reversals = 0
     best_cost = cost
 
     for it in range(1, max_iterations + 1):
-        sd = np.sqrt(np.diag(factor.inverse()) * scale_of(cost))
+        # At a rank-deficient LM iterate there are no standard errors to judge
+        # the corrections by (NaN: the correction rule cannot fire there).
+        sd = (np.full(p, np.nan) if factor.deficient
+              else np.sqrt(np.diag(factor.inverse()) * scale_of(cost)))
         if method == "gauss-newton":
             dx = factor.step(r)
             problem.set_vector(x + dx)
@@ -346,7 +359,8 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
             damping = lam
             r_new, J_new = problem.linearize()
         cost_new = float(r_new @ r_new)
-        ratio = float(np.max(np.abs(dx) / np.where(sd > 0, sd, np.inf))) if p else 0.0
+        ratio = (float("nan") if factor.deficient else
+                 float(np.max(np.abs(dx) / np.where(sd > 0, sd, np.inf))) if p else 0.0)
         history.append(Iteration(it, m0_of(cost_new), cost_new, dx.copy(), ratio, damping))
         if not np.all(np.isfinite(r_new)) or not np.all(np.isfinite(J_new)):
             status, message = "diverging", f"residuals became non-finite in iteration {it}"
@@ -356,14 +370,21 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         prev_dx = history[-2].corrections
         if prev_dx is not None and method == "gauss-newton":
             cosang = float(dx @ prev_dx) / (np.linalg.norm(dx) * np.linalg.norm(prev_dx) + 1e-300)
-            reversals = reversals + 1 if (cosang < -0.5 and cost_new >= 0.999 * best_cost) else 0
+            # A reversal whose correction shrank to under half the previous one
+            # is convergence, not oscillation: near the minimum of a problem
+            # with sizeable residuals Gauss–Newton converges linearly with
+            # alternating signs while the cost no longer falls (NIST DanWood,
+            # Kirby2, Rat42 were stopped as "oscillating" at the solution).
+            shrinking = np.linalg.norm(dx) < 0.5 * np.linalg.norm(prev_dx)
+            reversals = (reversals + 1 if (cosang < -0.5 and cost_new >= 0.999 * best_cost
+                                           and not shrinking) else 0)
         x, r, J, cost = x + dx, r_new, J_new, cost_new
         best_cost = min(best_cost, cost)
-        factor = _Factor(J, labels, rcond)
+        factor = _Factor(J, labels, rcond, strict)
 
         rule_s0 = (sigma0_rtol is not None and redundancy > 0
                    and abs(history[-1].sigma0 - history[-2].sigma0) < sigma0_rtol * s0)
-        rule_dx = correction_tol is not None and ratio < correction_tol
+        rule_dx = correction_tol is not None and bool(ratio < correction_tol)
         if rule_s0 or rule_dx:
             status = "converged"
             message = (f"σ0 changed by less than {sigma0_rtol:g}·σ0 in iteration {it}" if rule_s0 else
@@ -387,6 +408,8 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
             warnings.append("σ0 settled while the corrections still alternate in sign (oscillation)")
     if redundancy <= 0:
         warnings.append("redundancy is zero: σ0 cannot be estimated; a posteriori σ equal the a priori ones")
+    if factor.deficient:
+        factor = _Factor(J, labels, rcond)  # raises RankDeficiencyError, naming the parameters
     N_inv = factor.inverse()
     return LeastSquaresResult(
         problem=problem, status=status, message=message, history=history,

@@ -1,0 +1,165 @@
+"""The ``sapgo`` command line: a thin layer over the public API.
+
+Every command has a Python twin:
+
+==========================  ===================================================
+``sapgo threed``            :func:`sapgo.io.threed_project.run_threed_project`
+``sapgo threed-simulate``   :func:`sapgo.threed.simulate`
+``sapgo surface``           :func:`sapgo.threed.surface_orientation`
+==========================  ===================================================
+
+Errors in the input print one line naming file, line and field, and exit
+with status 2; no output file is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from . import __version__
+from .errors import SapgoError
+
+
+def _write(files: dict[Path, str]) -> None:
+    from .io import write_outputs
+    if files:
+        write_outputs(files)
+
+
+def _cmd_threed(args: argparse.Namespace) -> int:
+    from .io.threed_project import load_threed_project, run_threed_project
+    from .io.threed_report import threed_csv_tables, threed_summary, threed_text_report, to_json
+
+    project = load_threed_project(args.project)
+    overrides = {"scale": "a priori"} if args.a_priori else {}
+    result = run_threed_project(project, **overrides)
+    summary = threed_summary(project, result)
+    report = threed_text_report(summary, corrections=args.corrections)
+    files: dict[Path, str] = {}
+    if args.out:
+        out = Path(args.out)
+        files[out / "report.txt"] = report
+        files.update({out / name: text for name, text in threed_csv_tables(summary).items()})
+    if args.json:
+        files[Path(args.json)] = to_json(summary)
+    _write(files)
+    if not args.quiet:
+        sys.stdout.write(report)
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .geometry.similarity import similarity_from_points
+    from .io.threed_project import load_threed_project
+    from .io.threed_report import to_json
+    from .io.threed_sim_report import simulation_summary, simulation_text_report
+
+    project = load_threed_project(args.project)
+    if args.cases < 1:
+        raise SapgoError(f"--cases must be at least 1, got {args.cases}")
+    fm, fg = project.model_factor, project.ground_factor
+    if args.scale is not None:
+        if not args.scale > 0:
+            raise SapgoError(f"--scale must be > 0, got {args.scale}")
+        lam = args.scale * fm / fg
+    else:
+        lam = similarity_from_points(project.ground_control, project.model_control)[0]
+    from .threed import simulate
+    sim = simulate(project.ground_control, ground_cov=project.ground_control_cov,
+                   model_cov=project.model_control_cov, scale=lam,
+                   rotation=np.radians(args.rotation), cases=args.cases, seed=args.seed,
+                   parameters=project.parameters, sigma0=project.sigma0)
+    summary = simulation_summary(project, sim)
+    report = simulation_text_report(summary)
+    files: dict[Path, str] = {}
+    if args.out:
+        from .io.threed_sim_report import simulation_csv
+        files[Path(args.out) / "simulation_report.txt"] = report
+        files[Path(args.out) / "simulation_cases.csv"] = simulation_csv(project, sim)
+    if args.json:
+        files[Path(args.json)] = to_json(summary)
+    _write(files)
+    if not args.quiet:
+        sys.stdout.write(report)
+    return 0
+
+
+def _cmd_surface(args: argparse.Namespace) -> int:
+    from .io.surface import load_surface_points, surface_summary, surface_text_report
+    from .io.threed_report import to_json
+    from .threed import surface_orientation
+
+    ids, xyz, cov, unit = load_surface_points(args.points, args.units, args.sigma)
+    res = surface_orientation(xyz, cov, ids=ids, fix_scale=args.fix_scale)
+    summary = surface_summary(args.points, unit, res)
+    report = surface_text_report(summary)
+    _write({Path(args.json): to_json(summary)} if args.json else {})
+    if not args.quiet:
+        sys.stdout.write(report)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sapgo", description="Adjustment of photogrammetric and geodetic "
+                                "observations with honest accuracy analysis.")
+    p.add_argument("--version", action="version", version=f"sapgo {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("threed", help="absolute orientation by the weighted 3D conformal transformation")
+    t.add_argument("project", help="THREED project file (TOML)")
+    t.add_argument("--out", metavar="DIR", help="write report.txt and CSV tables into DIR")
+    t.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    t.add_argument("--corrections", action="store_true", help="print every parameter's correction per iteration")
+    t.add_argument("--a-priori", action="store_true", help="report σ from the stated σ alone (σ0²N⁻¹ with the "
+                   "predefined σ0) instead of scaled by the computed σ0")
+    t.add_argument("--quiet", action="store_true", help="do not print the report")
+    t.set_defaults(func=_cmd_threed)
+
+    s = sub.add_parser("threed-simulate", help="predict orientation accuracy by simulation and check σ "
+                       "against true errors")
+    s.add_argument("project", help="THREED project: its control points' ground coordinates are the truth; "
+                   "ground and model σ as declared")
+    s.add_argument("--cases", type=int, default=100, help="independent cases (default 100)")
+    s.add_argument("--seed", type=int, default=0, help="random seed; case c uses default_rng([seed, c])")
+    s.add_argument("--scale", type=float, help="model scale, model units per ground unit "
+                   "(default: that of the project's data)")
+    s.add_argument("--rotation", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("OMEGA", "PHI", "KAPPA"),
+                   help="true rotation in degrees (default 0 0 0)")
+    s.add_argument("--out", metavar="DIR", help="write simulation_report.txt and simulation_cases.csv into DIR")
+    s.add_argument("--json", metavar="PATH", help="write the summary as JSON")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=_cmd_simulate)
+
+    f = sub.add_parser("surface", help="uncertainty in the orientation of a surface defined by points "
+                       "with covariance")
+    f.add_argument("points", help="CSV table: point, X, Y, Z, sX, sY, sZ [, rXY, rXZ, rYZ]")
+    f.add_argument("--units", default="m", help="length unit of the table (default m)")
+    f.add_argument("--sigma", type=float, nargs=3, metavar=("SX", "SY", "SZ"),
+                   help="default σ where the table has none")
+    f.add_argument("--fix-scale", action="store_true", help="hold the scale at 1")
+    f.add_argument("--json", metavar="PATH")
+    f.add_argument("--quiet", action="store_true")
+    f.set_defaults(func=_cmd_surface)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except SapgoError as exc:
+        print(f"sapgo: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sapgo: interrupted; no output was written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,44 @@
+"""Atomic output: an interrupted run never leaves a half-written result."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Mapping
+
+
+def write_outputs(files: Mapping[str | os.PathLike, str]) -> list[Path]:
+    """Write several text files so that each appears complete or not at all.
+
+    Every file is first written to a temporary file in its own directory and
+    flushed to disk; only when all are written are they renamed into place
+    (``os.replace`` is atomic on POSIX and Windows). If anything fails before
+    the renames, no target is touched.
+
+    Parameters
+    ----------
+    files : mapping of path to text
+
+    Returns
+    -------
+    list of Path written
+    """
+    staged: list[tuple[Path, Path]] = []
+    try:
+        for target, text in files.items():
+            target = Path(target)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+            with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+                fh.flush()
+                os.fsync(fh.fileno())
+            staged.append((Path(tmp), target))
+    except BaseException:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+        raise
+    for tmp, target in staged:
+        os.replace(tmp, target)
+    return [t for _, t in staged]

@@ -1,0 +1,157 @@
+"""CSV tables with errors that name the file, line and field."""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import InputError
+
+
+@dataclass
+class Table:
+    """A CSV table read with :func:`read_table`.
+
+    Attributes
+    ----------
+    path : Path
+    columns : list of str
+        Header names, stripped.
+    rows : list of dict of str to str
+    lines : list of int
+        Line number (1 = header) of every row, for error messages.
+    """
+
+    path: Path
+    columns: list[str]
+    rows: list[dict[str, str]]
+    lines: list[int]
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def has(self, column: str) -> bool:
+        return column in self.columns
+
+    def error(self, row: int, field: str | None, message: str) -> InputError:
+        return InputError(message, file=str(self.path), line=self.lines[row], field=field)
+
+    def ids(self, column: str = "point") -> list[str]:
+        """The id column, checked for empty and duplicate ids."""
+        seen: dict[str, int] = {}
+        out = []
+        for i, row in enumerate(self.rows):
+            v = row[column]
+            if v == "":
+                raise self.error(i, column, "empty id")
+            if v in seen:
+                raise self.error(i, column, f"duplicate id '{v}' (first on line {seen[v]})")
+            seen[v] = self.lines[i]
+            out.append(v)
+        return out
+
+    def numbers(self, columns: Sequence[str], *, default: Sequence[float] | None = None,
+                positive: bool = False, bounds: tuple[float, float] | None = None) -> np.ndarray:
+        """Numeric columns as an array of shape (n_rows, len(columns)).
+
+        An empty cell takes ``default`` (if given); a missing column takes it
+        for every row. Non-numeric, NaN or infinite cells, and cells ≤ 0 when
+        ``positive``, are errors naming the line and field.
+        """
+        out = np.empty((len(self.rows), len(columns)))
+        for j, col in enumerate(columns):
+            present = col in self.columns
+            if not present and default is None:
+                raise InputError(f"missing column '{col}' (columns are: {', '.join(self.columns)})",
+                                 file=str(self.path), line=1, field=col)
+            for i, row in enumerate(self.rows):
+                text = row.get(col, "") if present else ""
+                if text == "":
+                    if default is None:
+                        raise self.error(i, col, "empty cell; a number was expected")
+                    out[i, j] = default[j]
+                    continue
+                try:
+                    v = float(text)
+                except ValueError:
+                    raise self.error(i, col, f"'{text}' is not a number") from None
+                if not math.isfinite(v):
+                    raise self.error(i, col, f"'{text}' is not a finite number")
+                if positive and not v > 0:
+                    raise self.error(i, col, f"{text} is not > 0 (a standard error must be positive)")
+                if bounds is not None and not (bounds[0] <= v <= bounds[1]):
+                    raise self.error(i, col, f"{text} is outside [{bounds[0]}, {bounds[1]}]")
+                out[i, j] = v
+        return out
+
+    def covariances(self, sigma_cols: Sequence[str], corr_cols: Sequence[str],
+                    default_sigma: Sequence[float] | None, scale: float = 1.0) -> np.ndarray:
+        """Per-row 3×3 covariance from σ columns and optional correlation columns.
+
+        ``corr_cols`` are the correlation coefficients of the pairs (0,1),
+        (0,2), (1,2). Every covariance is checked positive definite; the error
+        names the row. ``scale`` converts σ to SI.
+        """
+        sig = self.numbers(sigma_cols, default=default_sigma, positive=True) * scale
+        rho = self.numbers(corr_cols, default=[0.0] * len(corr_cols), bounds=(-1.0, 1.0))
+        R = np.broadcast_to(np.eye(3), (len(self.rows), 3, 3)).copy()
+        for k, (a, b) in enumerate(((0, 1), (0, 2), (1, 2))):
+            R[:, a, b] = R[:, b, a] = rho[:, k]
+        cov = sig[:, :, None] * R * sig[:, None, :]
+        if len(cov):
+            eig = np.linalg.eigvalsh(R)
+            bad = np.flatnonzero(eig.min(axis=1) <= 1e-12)
+            if bad.size:
+                i = int(bad[0])
+                raise self.error(i, ",".join(corr_cols),
+                                 f"correlations {rho[i].tolist()} make the covariance not positive definite")
+        return cov
+
+
+def read_table(path: str | Path, required: Sequence[str] = ()) -> Table:
+    """Read a comma-separated table with a header line.
+
+    Lines that are blank or start with ``#`` are skipped. Cells are stripped
+    of surrounding blanks.
+
+    Raises
+    ------
+    InputError
+        Missing file, missing required column, or a row with more cells than
+        the header.
+    """
+    path = Path(path)
+    try:
+        fh = open(path, newline="", encoding="utf-8-sig")
+    except OSError as exc:
+        raise InputError(f"cannot read table: {exc.strerror}", file=str(path)) from None
+    with fh:
+        reader = csv.reader(fh)
+        header: list[str] | None = None
+        rows, lines = [], []
+        for cells in reader:
+            line = reader.line_num
+            if not cells or all(c.strip() == "" for c in cells) or cells[0].lstrip().startswith("#"):
+                continue
+            cells = [c.strip() for c in cells]
+            if header is None:
+                header = cells
+                header_line = line
+                continue
+            if len(cells) > len(header):
+                raise InputError(f"{len(cells)} cells but the header has {len(header)}", file=str(path), line=line)
+            cells += [""] * (len(header) - len(cells))
+            rows.append(dict(zip(header, cells)))
+            lines.append(line)
+    if header is None:
+        raise InputError("empty table (no header line)", file=str(path))
+    for col in required:
+        if col not in header:
+            raise InputError(f"missing column '{col}' (columns are: {', '.join(header)})",
+                             file=str(path), line=header_line, field=col)
+    return Table(path, header, rows, lines)

@@ -1,0 +1,277 @@
+"""THREED project files: a TOML manifest naming a model table and a ground table.
+
+Example (``examples/apollo15/model_18-23.toml``)::
+
+    title = "Apollo 15 panoramic model 18/23"
+
+    [units]
+    model = "mm"        # model coordinates and their σ
+    ground = "m"        # ground coordinates and their σ
+    angles = "deg"      # values and σ of weighted/fixed angle parameters
+
+    [adjustment]
+    sigma0 = 0.010      # predefined σ0, in model units
+    scale = "a posteriori"
+
+    [model]
+    file = "model_18-23.csv"   # point, [role], x, y, z, [sx, sy, sz], [rxy, rxz, ryz]
+    sigma = [0.010, 0.010, 0.010]
+
+    [ground]
+    file = "ground_control.csv"  # point, X, Y, Z, [sX, sY, sZ], [rXY, rXZ, rYZ]
+    sigma = [15.0, 10.0, 25.0]   # or: fixed = true
+
+    [parameters]                 # optional, each free unless stated
+    scale = { fixed = 0.0066694 }  # model units per ground unit
+    kappa = { value = 52.86, sigma = 0.05 }
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..threed import PARAMETERS, ParameterSpec, ThreedResult, threed
+from .tables import Table, read_table
+from .units import angle_factor, length_factor
+
+ROLES = ("control", "pass", "check")
+_TOP_KEYS = {"title", "units", "adjustment", "model", "ground", "parameters"}
+
+
+@dataclass
+class ThreedProject:
+    """A THREED project, read and converted to SI units.
+
+    Attributes
+    ----------
+    path : Path
+    title : str
+    units : dict with keys model, ground, angles
+    control_ids : list of str
+    point_ids : list of str
+        Pass and check points, in table order.
+    roles : dict of point id to "pass" or "check"
+    model_control, model_points : ndarray (n, 3), (k, 3) [m]
+    model_control_cov, model_points_cov : ndarray (n, 3, 3), (k, 3, 3) [m²]
+    ground_control : ndarray (n, 3) [m]
+    ground_control_cov : ndarray (n, 3, 3) or None (fixed)
+    check_ground : dict of id to ndarray (3,) [m]
+    parameters : dict of name to ParameterSpec (SI)
+    sigma0 : float [m]
+    options : dict passed to :func:`sapgo.threed.threed`
+    """
+
+    path: Path
+    title: str
+    units: dict[str, str]
+    control_ids: list[str]
+    point_ids: list[str]
+    roles: dict[str, str]
+    model_control: np.ndarray
+    model_control_cov: np.ndarray
+    model_points: np.ndarray
+    model_points_cov: np.ndarray
+    ground_control: np.ndarray
+    ground_control_cov: np.ndarray | None
+    check_ground: dict[str, np.ndarray]
+    parameters: dict[str, ParameterSpec]
+    sigma0: float
+    options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def model_factor(self) -> float:
+        return length_factor(self.units["model"])
+
+    @property
+    def ground_factor(self) -> float:
+        return length_factor(self.units["ground"])
+
+
+def _section(doc: dict, name: str, path: Path, required: bool = True) -> dict:
+    sec = doc.get(name)
+    if sec is None:
+        if required:
+            raise InputError(f"missing section [{name}]", file=str(path))
+        return {}
+    if not isinstance(sec, dict):
+        raise InputError(f"[{name}] must be a table", file=str(path), field=name)
+    return sec
+
+
+def _number(value: Any, path: Path, where: str, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise InputError(f"expected a number, got {value!r}", file=str(path), field=where)
+    if positive and not value > 0:
+        raise InputError(f"expected a number > 0, got {value!r}", file=str(path), field=where)
+    return float(value)
+
+
+def _sigma3(value: Any, path: Path, where: str) -> list[float] | None:
+    if value is None:
+        return None
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value] * 3
+    if not isinstance(value, list) or len(value) != 3:
+        raise InputError(f"expected one σ or a list of three, got {value!r}", file=str(path), field=where)
+    return [_number(v, path, where, positive=True) for v in value]
+
+
+def load_threed_project(path: str | Path) -> ThreedProject:
+    """Read and check a THREED project file.
+
+    Raises
+    ------
+    InputError
+        For any problem in the manifest or its tables, naming file, line and
+        field: unknown point ids, duplicate ids, non-numeric or missing fields,
+        σ ≤ 0, correlations that make a covariance not positive definite,
+        fewer than three control points.
+    """
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read project: {exc.strerror}", file=str(path)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not valid TOML: {exc}", file=str(path)) from None
+    unknown = set(doc) - _TOP_KEYS
+    if unknown:
+        raise InputError(f"unknown key(s) {sorted(unknown)}; expected {sorted(_TOP_KEYS)}", file=str(path))
+    base = path.parent
+    units_sec = _section(doc, "units", path, required=False)
+    units = {"model": units_sec.get("model", "m"), "ground": units_sec.get("ground", "m"),
+             "angles": units_sec.get("angles", "deg")}
+    fm = length_factor(units["model"], where="units.model")
+    fg = length_factor(units["ground"], where="units.ground")
+    fa = angle_factor(units["angles"], where="units.angles")
+
+    msec = _section(doc, "model", path)
+    gsec = _section(doc, "ground", path)
+    for sec, name in ((msec, "model"), (gsec, "ground")):
+        if "file" not in sec or not isinstance(sec["file"], str):
+            raise InputError("needs file = \"TABLE.csv\"", file=str(path), field=f"{name}.file")
+
+    mt = read_table(base / msec["file"], required=("point", "x", "y", "z"))
+    gt = read_table(base / gsec["file"], required=("point", "X", "Y", "Z"))
+    m_ids = mt.ids("point")
+    g_ids = gt.ids("point")
+    g_pos = {i: k for k, i in enumerate(g_ids)}
+    m_xyz = mt.numbers(("x", "y", "z")) * fm
+    m_sigma = _sigma3(msec.get("sigma"), path, "model.sigma")
+    m_cov = mt.covariances(("sx", "sy", "sz"), ("rxy", "rxz", "ryz"), m_sigma, scale=fm)
+    g_xyz = gt.numbers(("X", "Y", "Z")) * fg
+    g_fixed = gsec.get("fixed", False)
+    if not isinstance(g_fixed, bool):
+        raise InputError(f"expected true or false, got {g_fixed!r}", file=str(path), field="ground.fixed")
+    g_sigma = _sigma3(gsec.get("sigma"), path, "ground.sigma")
+    has_sigma_cols = any(gt.has(c) for c in ("sX", "sY", "sZ"))
+    if not g_fixed and g_sigma is None and not has_sigma_cols:
+        raise InputError("give the ground σ (sigma = [sX, sY, sZ] or columns sX, sY, sZ) or fixed = true",
+                         file=str(path), field="ground.sigma")
+    g_cov = None if g_fixed else gt.covariances(("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"), g_sigma, scale=fg)
+
+    roles = []
+    for i, pid in enumerate(m_ids):
+        role = mt.rows[i].get("role", "").lower() if mt.has("role") else ""
+        if role == "":
+            role = "control" if pid in g_pos else "pass"
+        if role not in ROLES:
+            raise mt.error(i, "role", f"'{role}' is not a role; expected one of {', '.join(ROLES)}")
+        if role in ("control", "check") and pid not in g_pos:
+            raise mt.error(i, "point", f"unknown point id '{pid}': a {role} point must be in the ground table {gt.path}")
+        roles.append(role)
+    ctrl = [i for i, r in enumerate(roles) if r == "control"]
+    others = [i for i, r in enumerate(roles) if r != "control"]
+    if len(ctrl) < 3:
+        raise InputError(f"{len(ctrl)} control point(s) common to the model and ground tables; "
+                         "at least three are needed", file=str(mt.path), field="point")
+    gi = [g_pos[m_ids[i]] for i in ctrl]
+    ctrl_model, ctrl_ground = m_xyz[ctrl], g_xyz[gi]
+    _check_not_collinear(ctrl_ground, gt, gi, "ground")
+    _check_not_collinear(ctrl_model, mt, ctrl, "model")
+
+    asec = _section(doc, "adjustment", path, required=False)
+    allowed = {"sigma0", "scale", "max_iterations", "sigma0_rtol", "method"}
+    bad = set(asec) - allowed
+    if bad:
+        raise InputError(f"unknown key(s) {sorted(bad)} in [adjustment]; expected {sorted(allowed)}", file=str(path))
+    sigma0 = (_number(asec["sigma0"], path, "adjustment.sigma0", positive=True) * fm
+              if "sigma0" in asec else float(np.sqrt(m_cov[ctrl[0], 0, 0])))
+    options: dict[str, Any] = {}
+    if "scale" in asec:
+        if asec["scale"] not in ("a posteriori", "a priori"):
+            raise InputError("expected \"a posteriori\" or \"a priori\"", file=str(path), field="adjustment.scale")
+        options["scale"] = asec["scale"]
+    if "max_iterations" in asec:
+        mi = asec["max_iterations"]
+        if not isinstance(mi, int) or isinstance(mi, bool) or mi < 1:
+            raise InputError(f"expected a positive integer, got {mi!r}", file=str(path), field="adjustment.max_iterations")
+        options["max_iterations"] = mi
+    if "sigma0_rtol" in asec:
+        options["sigma0_rtol"] = _number(asec["sigma0_rtol"], path, "adjustment.sigma0_rtol", positive=True)
+    if "method" in asec:
+        if asec["method"] not in ("gauss-newton", "levenberg-marquardt"):
+            raise InputError("expected \"gauss-newton\" or \"levenberg-marquardt\"", file=str(path), field="adjustment.method")
+        options["method"] = asec["method"]
+
+    params = {}
+    for name, spec in _section(doc, "parameters", path, required=False).items():
+        where = f"parameters.{name}"
+        if name not in PARAMETERS:
+            raise InputError(f"unknown parameter; expected one of {', '.join(PARAMETERS)}", file=str(path), field=where)
+        # The scale is given in model units per ground unit, as it is reported.
+        unit = fg if name in ("X_T", "Y_T", "Z_T") else fa if name in ("omega", "phi", "kappa") else fm / fg
+        if spec == "free":
+            params[name] = ParameterSpec()
+            continue
+        if not isinstance(spec, dict) or not (set(spec) <= {"fixed", "value", "sigma"}) or not spec:
+            raise InputError("expected \"free\", { fixed = V }, or { value = V, sigma = S }", file=str(path), field=where)
+        if "fixed" in spec:
+            params[name] = ParameterSpec("fixed", _number(spec["fixed"], path, where + ".fixed") * unit)
+        elif "sigma" in spec:
+            params[name] = ParameterSpec("weighted", _number(spec.get("value"), path, where + ".value") * unit,
+                                         _number(spec["sigma"], path, where + ".sigma", positive=True) * unit)
+        else:
+            params[name] = ParameterSpec("free", _number(spec["value"], path, where + ".value") * unit)
+
+    title = doc.get("title", path.stem)
+    check = [i for i in others if roles[i] == "check"]
+    return ThreedProject(
+        path=path, title=str(title), units=units,
+        control_ids=[m_ids[i] for i in ctrl], point_ids=[m_ids[i] for i in others],
+        roles={m_ids[i]: roles[i] for i in others}, model_control=ctrl_model, model_control_cov=m_cov[ctrl],
+        model_points=m_xyz[others], model_points_cov=m_cov[others], ground_control=ctrl_ground,
+        ground_control_cov=None if g_cov is None else g_cov[gi],
+        check_ground={m_ids[i]: g_xyz[g_pos[m_ids[i]]] for i in check}, parameters=params,
+        sigma0=sigma0, options=options)
+
+
+def _check_not_collinear(xyz: np.ndarray, table: Table, rows: list[int], what: str) -> None:
+    d = xyz - xyz.mean(axis=0)
+    sv = np.linalg.svd(d, compute_uv=False)
+    if sv[0] == 0 or sv[1] < 1e-6 * sv[0]:
+        lines = ", ".join(str(table.lines[r]) for r in rows)
+        raise InputError(f"the control points (lines {lines}) are collinear in the {what} system; "
+                         "three points not on one line are needed", file=str(table.path), field="point")
+
+
+def run_threed_project(project: ThreedProject | str | Path, **overrides: Any) -> ThreedResult:
+    """Adjust a THREED project: the Python twin of ``sapgo threed PROJECT``.
+
+    ``overrides`` are keyword arguments of :func:`sapgo.threed.threed`
+    (``scale``, ``method``, ``max_iterations``, ``sigma0_rtol``).
+    """
+    if not isinstance(project, ThreedProject):
+        project = load_threed_project(project)
+    return threed(project.model_control, project.ground_control, model_cov=project.model_control_cov,
+                  ground_cov=project.ground_control_cov, ids=project.control_ids,
+                  points=project.model_points, points_cov=project.model_points_cov,
+                  points_ids=project.point_ids, check_ground=project.check_ground,
+                  parameters=project.parameters, sigma0=project.sigma0,
+                  **{**project.options, **overrides})

@@ -1,0 +1,93 @@
+"""Reports of THREED simulations: expected RMS against true errors
+(in the layout of Wong 1975, Table 1), coverage, and every case's numbers."""
+
+from __future__ import annotations
+
+import csv
+import io
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from ..geometry import rad_to_arcsec
+from ..threed import PARAMETERS, ThreedSimulation
+from .threed_project import ThreedProject
+
+_ANGLES = ("omega", "phi", "kappa")
+
+
+def _converter(project: ThreedProject, name: str) -> tuple[float, str]:
+    """Factor from SI and unit label for one parameter's errors and σ."""
+    if name in _ANGLES:
+        return float(rad_to_arcsec(1.0)), "arcsec"
+    if name == "scale":
+        return project.ground_factor / project.model_factor, f"{project.units['model']}/{project.units['ground']}"
+    return 1.0 / project.ground_factor, project.units["ground"]
+
+
+def simulation_summary(project: ThreedProject, sim: ThreedSimulation) -> dict[str, Any]:
+    """Summary in declared units: per parameter expected RMS, true RMS, coverage."""
+    cov = sim.coverage("a posteriori")
+    rows = {}
+    for k, name in enumerate(PARAMETERS):
+        f, unit = _converter(project, name)
+        entry = {"unit": unit, "true_value": float(sim.truth[k] * f),
+                 "expected_rms_apriori": float(sim.expected_rms("a priori")[k] * f),
+                 "expected_rms_aposteriori": float(sim.expected_rms("a posteriori")[k] * f),
+                 "true_rms": float(sim.true_rms()[k] * f),
+                 "max_abs_last_correction": float(np.max(np.abs(sim.last_corrections[:, k])) * f)}
+        if name in cov:
+            entry["coverage"] = [{"k": c.k, "observed": c.observed, "expected": c.expected, "low": c.low,
+                                  "high": c.high, "consistent": c.consistent} for c in cov[name]]
+        rows[name] = entry
+    statuses = {s: sim.status.count(s) for s in sorted(set(sim.status))}
+    return {"sapgo_version": __version__, "command": "threed-simulate", "project": str(project.path),
+            "title": project.title, "units": dict(project.units), "cases": sim.cases, "seed": sim.seed,
+            "control_points": len(project.control_ids), "status_counts": statuses,
+            "sigma0_predefined": sim.sigma0_apriori / project.model_factor,
+            "sigma0_mean": float(np.mean(sim.sigma0)) / project.model_factor, "parameters": rows}
+
+
+def simulation_text_report(summary: dict[str, Any]) -> str:
+    out = io.StringIO()
+    w = out.write
+    w(f"sapgo {summary['sapgo_version']} — THREED simulation: expected RMS errors against true errors\n")
+    w(f"{summary['title']}\nproject: {summary['project']}\n")
+    w(f"{summary['cases']} independent cases (seed {summary['seed']}), {summary['control_points']} control points; "
+      f"iteration status: " + ", ".join(f"{k} {v}" for k, v in summary["status_counts"].items()) + "\n")
+    w(f"mean computed σ0 {summary['sigma0_mean']:.4f} (predefined {summary['sigma0_predefined']:.4f}) "
+      f"{summary['units']['model']}\n\n")
+    w(f"  {'parameter':<8} {'unit':<7} {'expected RMS':>13} {'(a post.)':>11} {'true RMS':>11} {'max |last Δ|':>13}"
+      f"   within 1σ / 2σ / 3σ (expected 68.3 / 95.4 / 99.7 %)\n")
+    for name, p in summary["parameters"].items():
+        cov = p.get("coverage")
+        ctext = "fixed" if cov is None else " / ".join(
+            f"{100 * c['observed']:5.1f}{'' if c['consistent'] else '*'}" for c in cov)
+        w(f"  {name:<8} {p['unit']:<7} {p['expected_rms_apriori']:13.4g} {p['expected_rms_aposteriori']:11.4g} "
+          f"{p['true_rms']:11.4g} {p['max_abs_last_correction']:13.3g}   {ctext}\n")
+    w("\n  expected RMS: σ predicted from the stated σ (a priori); (a post.): scaled by each case's computed σ0.\n"
+      "  coverage uses the a posteriori σ, as THREED printed it; * marks a fraction whose 99 % binomial\n"
+      "  interval excludes the normal expectation.\n")
+    return out.getvalue()
+
+
+def simulation_csv(project: ThreedProject, sim: ThreedSimulation) -> str:
+    """One row per case and parameter: estimate, σ, true error, last correction."""
+    buf = io.StringIO()
+    wr = csv.writer(buf, lineterminator="\n")
+    wr.writerow(["case", "parameter", "unit", "estimate", "sigma", "sigma_apriori", "true_error",
+                 "last_correction", "sigma0", "status"])
+    for c in range(sim.cases):
+        for k, name in enumerate(PARAMETERS):
+            f, unit = _converter(project, name)
+            if name in _ANGLES:
+                est = np.degrees(sim.estimates[c, k])
+                unit_est = "deg"
+            else:
+                est, unit_est = sim.estimates[c, k] * f, unit
+            wr.writerow([c, name, f"{unit_est}|{unit}", f"{est:.10g}", f"{sim.std[c, k] * f:.6g}",
+                         f"{sim.std_apriori[c, k] * f:.6g}", f"{sim.true_errors[c, k] * f:.6g}",
+                         f"{sim.last_corrections[c, k] * f:.6g}", f"{sim.sigma0[c] / project.model_factor:.6g}",
+                         sim.status[c]])
+    return buf.getvalue()

@@ -1,0 +1,27 @@
+"""Declared units, converted to SI (metres, radians) at the edges."""
+
+from __future__ import annotations
+
+import math
+
+from ..errors import InputError
+
+LENGTH = {"m": 1.0, "km": 1e3, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "ft": 0.3048}
+ANGLE = {"rad": 1.0, "deg": math.pi / 180, "arcmin": math.pi / 180 / 60,
+         "arcsec": math.pi / 180 / 3600, "gon": math.pi / 200, "mgon": math.pi / 200e3}
+
+
+def length_factor(unit: str, *, where: str = "units") -> float:
+    """Metres per ``unit``."""
+    try:
+        return LENGTH[unit]
+    except (KeyError, TypeError):
+        raise InputError(f"unknown length unit {unit!r}; expected one of {sorted(LENGTH)}", field=where) from None
+
+
+def angle_factor(unit: str, *, where: str = "units") -> float:
+    """Radians per ``unit``."""
+    try:
+        return ANGLE[unit]
+    except (KeyError, TypeError):
+        raise InputError(f"unknown angle unit {unit!r}; expected one of {sorted(ANGLE)}", field=where) from None

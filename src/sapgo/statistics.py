@@ -1,0 +1,66 @@
+"""Statistical checks of adjustment results: coverage of true errors by σ."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+
+@dataclass(frozen=True)
+class Coverage:
+    """Fraction of true errors within ``k σ`` against the normal expectation.
+
+    Attributes
+    ----------
+    k : float
+    observed : float
+        Fraction of ``|error| ≤ k σ``.
+    expected : float
+        ``2 Φ(k) − 1`` (0.683, 0.954, 0.997 for k = 1, 2, 3).
+    low, high : float
+        Two-sided binomial (Clopper–Pearson) interval of the observed fraction
+        at ``confidence``, from ``count`` samples.
+    count : int
+    consistent : bool
+        Whether ``expected`` lies inside [low, high].
+    """
+
+    k: float
+    observed: float
+    expected: float
+    low: float
+    high: float
+    count: int
+    consistent: bool
+
+
+def coverage(errors: np.ndarray, sigma: np.ndarray, ks=(1.0, 2.0, 3.0),
+             confidence: float = 0.99) -> list[Coverage]:
+    """Coverage of true errors by their standard errors.
+
+    Parameters
+    ----------
+    errors, sigma : array_like of equal shape
+        True errors and the σ predicted for them; entries with σ = 0 (fixed
+        parameters) or non-finite values are ignored.
+    ks : sequence of float
+    confidence : float
+        Of the Clopper–Pearson interval.
+    """
+    e = np.asarray(errors, dtype=float).ravel()
+    s = np.asarray(sigma, dtype=float).ravel()
+    ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
+    z = np.abs(e[ok] / s[ok])
+    n = z.size
+    out = []
+    alpha = 1.0 - confidence
+    for k in ks:
+        hits = int(np.sum(z <= k))
+        lo = stats.beta.ppf(alpha / 2, hits, n - hits + 1) if hits > 0 else 0.0
+        hi = stats.beta.ppf(1 - alpha / 2, hits + 1, n - hits) if hits < n else 1.0
+        expected = float(2 * stats.norm.cdf(k) - 1)
+        out.append(Coverage(float(k), hits / n if n else float("nan"), expected, float(lo), float(hi), n,
+                            bool(lo <= expected <= hi)))
+    return out

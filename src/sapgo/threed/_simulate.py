@@ -1,0 +1,137 @@
+"""THREED's simulation mode (Wong 1974 §4.1 function 2, §4.3; 1975, "Coordinate
+transformation"): predicted orientation accuracy, checked by true errors."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ..statistics import Coverage, coverage
+from ._transform import PARAMETERS, ParameterSpec, _as_cov, threed
+
+
+@dataclass
+class ThreedSimulation:
+    """K independent simulated absolute orientations of the same configuration.
+
+    Arrays have shape (K, 7) in the order of :data:`PARAMETERS` (SI units,
+    radians) unless stated.
+
+    Attributes
+    ----------
+    truth : ndarray, shape (7,)
+    estimates, std, true_errors, last_corrections : ndarray, shape (K, 7)
+        ``std`` a posteriori (as THREED printed), ``std_apriori`` from the
+        stated σ alone — the prediction a mission designer uses.
+    std_apriori : ndarray, shape (K, 7)
+    sigma0 : ndarray, shape (K,)
+    status : list of str
+    seed : int
+    """
+
+    truth: np.ndarray
+    estimates: np.ndarray
+    std: np.ndarray
+    std_apriori: np.ndarray
+    true_errors: np.ndarray
+    last_corrections: np.ndarray
+    sigma0: np.ndarray
+    status: list[str]
+    seed: int
+    sigma0_apriori: float
+
+    @property
+    def cases(self) -> int:
+        return self.estimates.shape[0]
+
+    def expected_rms(self, scale: str = "a priori") -> np.ndarray:
+        """Root mean square of the predicted σ over cases, shape (7,)."""
+        s = self.std_apriori if scale == "a priori" else self.std
+        return np.sqrt(np.mean(s ** 2, axis=0))
+
+    def true_rms(self) -> np.ndarray:
+        """Root mean square of the true errors over cases, shape (7,)."""
+        return np.sqrt(np.mean(self.true_errors ** 2, axis=0))
+
+    def coverage(self, scale: str = "a posteriori", confidence: float = 0.99) -> dict[str, list[Coverage]]:
+        """Per free parameter, the coverage of true errors by σ."""
+        s = self.std_apriori if scale == "a priori" else self.std
+        return {p: coverage(self.true_errors[:, k], s[:, k], confidence=confidence)
+                for k, p in enumerate(PARAMETERS) if np.any(s[:, k] > 0)}
+
+
+def simulate(ground: np.ndarray, *, ground_cov: np.ndarray | None, model_cov: np.ndarray,
+             scale: float, rotation: Sequence[float] = (0.0, 0.0, 0.0),
+             translation: Sequence[float] | None = None, cases: int = 1, seed: int = 0,
+             parameters: Mapping[str, ParameterSpec] | None = None,
+             sigma0: float | None = None, max_iterations: int = 50) -> ThreedSimulation:
+    """Simulate absolute orientations and compare σ with true errors.
+
+    From true ground coordinates of the control points, their σ, the model σ
+    and the model scale, generate error-free model coordinates by Eq. (4.1),
+    perturb model and ground coordinates by their stated covariances, adjust,
+    and keep σ, true errors and last corrections of the seven parameters.
+    Case ``c`` draws from ``numpy.random.default_rng([seed, c])``, so any case
+    can be reproduced alone, in any order.
+
+    Parameters
+    ----------
+    ground : ndarray, shape (n, 3)
+        True ground coordinates [m].
+    ground_cov : (3,), (3, 3), (n, 3, 3) or None
+        σ per axis or covariance of the ground control [m]; None: error-free,
+        held fixed.
+    model_cov : (3,), (3, 3) or (n, 3, 3)
+        σ or covariance of the model coordinates [model m].
+    scale : float
+        Model scale λ (model metres per ground metre).
+    rotation : (ω, φ, κ) [rad]
+    translation : (X_T, Y_T, Z_T) [m], default the centroid of ``ground``.
+    cases : int
+    seed : int
+    parameters : optional ParameterSpec per parameter (weighted or fixed ones
+        are perturbed by their σ for weighted, taken as true for fixed).
+    sigma0 : float, optional
+        Predefined σ0; default the first model σ.
+    """
+    ground = np.asarray(ground, dtype=float)
+    n = ground.shape[0]
+    mcov = _as_cov(model_cov, n, "model coordinates")
+    gcov = None if ground_cov is None else _as_cov(ground_cov, n, "ground coordinates")
+    T = ground.mean(axis=0) if translation is None else np.asarray(translation, dtype=float)
+    truth = np.concatenate([T, np.asarray(rotation, dtype=float), [float(scale)]])
+    specs = dict(parameters or {})
+    s0 = float(np.sqrt(mcov[0, 0, 0])) if sigma0 is None else float(sigma0)
+    from ._transform import transformation_model
+    x_true, _ = transformation_model(np.broadcast_to(truth, (n, 7)), ground)
+    Lm = np.linalg.cholesky(mcov)
+    Lg = None if gcov is None else np.linalg.cholesky(gcov)
+    out = {k: np.zeros((cases, 7)) for k in ("est", "std", "std0", "err", "last")}
+    sig0, status = np.zeros(cases), []
+    for c in range(cases):
+        rng = np.random.default_rng([seed, c])
+        x_obs = x_true + np.einsum("nij,nj->ni", Lm, rng.standard_normal((n, 3)))
+        X_obs = ground if Lg is None else ground + np.einsum("nij,nj->ni", Lg, rng.standard_normal((n, 3)))
+        case_specs = {}
+        for name, sp in specs.items():
+            k = PARAMETERS.index(name)
+            if sp.mode == "weighted":
+                case_specs[name] = ParameterSpec("weighted", truth[k] + sp.sigma * rng.standard_normal(), sp.sigma)
+            elif sp.mode == "fixed":
+                case_specs[name] = ParameterSpec("fixed", truth[k])
+            else:
+                case_specs[name] = sp
+        r = threed(x_obs, X_obs, model_cov=mcov, ground_cov=gcov, parameters=case_specs, sigma0=s0,
+                   max_iterations=max_iterations)
+        idx = r.lsq.problem.unknown_index()["transformation"][0]
+        last = np.zeros(7)
+        free = idx >= 0
+        last[free] = r.lsq.last_correction[idx[free]]
+        out["est"][c], out["std"][c], out["std0"][c] = r.parameters, r.parameters_std, r.parameters_std_apriori
+        out["err"][c], out["last"][c] = r.parameters - truth, last
+        sig0[c] = r.sigma0
+        status.append(r.lsq.status)
+    return ThreedSimulation(truth, out["est"], out["std"], out["std0"], out["err"], out["last"],
+                            sig0, status, seed, s0)
