@@ -106,7 +106,8 @@ def read_dat(path: str | Path) -> NistProblem:
     ------
     ValueError
         If a section is missing or the data do not agree with the header
-        (number of observations, degrees of freedom, parameter count).
+        (number of observations, parameter count). The degrees of freedom are
+        returned as printed (see :data:`ERRATA` for Rat43).
     """
     path = Path(path)
     lines = path.read_text(encoding="ascii").splitlines()
@@ -347,8 +348,11 @@ def build_problem(nist: NistProblem, start: int | np.ndarray) -> Problem:
 
     def model(blocks: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
         b = blocks[0]  # every member gathers the same (only) block
-        pred = np.asarray(f(b, x), dtype=float)
-        jac = complex_step_jacobian(lambda bb: f(bb, x), b)
+        # Trial steps of Levenberg–Marquardt may overflow (BoxBOD from start 1);
+        # the engine rejects non-finite residuals, so no warning is wanted.
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            pred = np.asarray(f(b, x), dtype=float)
+            jac = complex_step_jacobian(lambda bb: f(bb, x), b)
         return pred.reshape(n, 1), [jac.reshape(n, 1, p)]
 
     problem = Problem(sigma0=1.0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,15 +128,23 @@ def read_table(path: str | Path, required: Sequence[str] = ()) -> Table:
     """
     path = Path(path)
     try:
-        fh = open(path, newline="", encoding="utf-8-sig")
+        data = path.read_bytes()
     except OSError as exc:
         raise InputError(f"cannot read table: {exc.strerror}", file=str(path)) from None
-    with fh:
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte {data[exc.start]:#04x})", file=str(path),
+                         line=data[:exc.start].count(b"\n") + 1) from None
+    with io.StringIO(text, newline="") as fh:
         reader = csv.reader(fh)
         header: list[str] | None = None
         rows, lines = [], []
-        for cells in reader:
-            line = reader.line_num
+        try:
+            cells_lines = [(cells, reader.line_num) for cells in reader]
+        except csv.Error as exc:
+            raise InputError(f"not a valid CSV table: {exc}", file=str(path), line=reader.line_num + 1) from None
+        for cells, line in cells_lines:
             if not cells or all(c.strip() == "" for c in cells) or cells[0].lstrip().startswith("#"):
                 continue
             cells = [c.strip() for c in cells]

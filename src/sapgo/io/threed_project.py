@@ -28,6 +28,7 @@ Example (``examples/apollo15/model_18-23.toml``)::
 
 from __future__ import annotations
 
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -122,6 +123,20 @@ def _sigma3(value: Any, path: Path, where: str) -> list[float] | None:
     return [_number(v, path, where, positive=True) for v in value]
 
 
+def _check_keys(sec: dict, allowed: set[str], path: Path, name: str) -> None:
+    bad = set(sec) - allowed
+    if bad:
+        raise InputError(f"unknown key(s) {sorted(bad)} in [{name}]; expected {sorted(allowed)}",
+                         file=str(path), field=name)
+
+
+def _unit(factor: Any, unit: Any, path: Path, where: str) -> float:
+    try:
+        return factor(unit, where=where)
+    except InputError as exc:
+        raise InputError(exc.reason, file=str(path), field=where) from None
+
+
 def load_threed_project(path: str | Path) -> ThreedProject:
     """Read and check a THREED project file.
 
@@ -138,21 +153,27 @@ def load_threed_project(path: str | Path) -> ThreedProject:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise InputError(f"cannot read project: {exc.strerror}", file=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte {exc.start})", file=str(path)) from None
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"not valid TOML: {exc}", file=str(path)) from None
+        at = re.search(r"\(at line (\d+), column \d+\)$", str(exc))
+        raise InputError(f"not valid TOML: {exc}", file=str(path), line=int(at[1]) if at else None) from None
     unknown = set(doc) - _TOP_KEYS
     if unknown:
         raise InputError(f"unknown key(s) {sorted(unknown)}; expected {sorted(_TOP_KEYS)}", file=str(path))
     base = path.parent
     units_sec = _section(doc, "units", path, required=False)
+    _check_keys(units_sec, {"model", "ground", "angles"}, path, "units")
     units = {"model": units_sec.get("model", "m"), "ground": units_sec.get("ground", "m"),
              "angles": units_sec.get("angles", "deg")}
-    fm = length_factor(units["model"], where="units.model")
-    fg = length_factor(units["ground"], where="units.ground")
-    fa = angle_factor(units["angles"], where="units.angles")
+    fm = _unit(length_factor, units["model"], path, "units.model")
+    fg = _unit(length_factor, units["ground"], path, "units.ground")
+    fa = _unit(angle_factor, units["angles"], path, "units.angles")
 
     msec = _section(doc, "model", path)
     gsec = _section(doc, "ground", path)
+    _check_keys(msec, {"file", "sigma"}, path, "model")
+    _check_keys(gsec, {"file", "sigma", "fixed"}, path, "ground")
     for sec, name in ((msec, "model"), (gsec, "ground")):
         if "file" not in sec or not isinstance(sec["file"], str):
             raise InputError("needs file = \"TABLE.csv\"", file=str(path), field=f"{name}.file")
@@ -232,6 +253,12 @@ def load_threed_project(path: str | Path) -> ThreedProject:
             continue
         if not isinstance(spec, dict) or not (set(spec) <= {"fixed", "value", "sigma"}) or not spec:
             raise InputError("expected \"free\", { fixed = V }, or { value = V, sigma = S }", file=str(path), field=where)
+        if "fixed" in spec and len(spec) > 1:
+            raise InputError("a fixed parameter takes no value or sigma; give { fixed = V } or "
+                             "{ value = V, sigma = S }", file=str(path), field=where)
+        if "sigma" in spec and "value" not in spec:
+            raise InputError("a weighted parameter needs its measured value: { value = V, sigma = S }",
+                             file=str(path), field=where + ".value")
         if "fixed" in spec:
             params[name] = ParameterSpec("fixed", _number(spec["fixed"], path, where + ".fixed") * unit)
         elif "sigma" in spec:

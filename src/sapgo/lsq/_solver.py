@@ -77,7 +77,15 @@ class _Factor:
                 f"{len(names)} unknown(s) not touched by any observation: " + _short(names),
                 [[(nm, 1.0)] for nm in names])
         self.D = 1.0 / norms
-        U, s, Vt = np.linalg.svd(J * self.D, full_matrices=p > n)
+        JD = J * self.D
+        if n > p:
+            # QR first: the SVD of the p×p triangle costs far less than that of
+            # the tall Jacobian, and has the same singular values.
+            Q, R = np.linalg.qr(JD)
+            Ur, s, Vt = np.linalg.svd(R)
+            U = Q @ Ur
+        else:
+            U, s, Vt = np.linalg.svd(JD, full_matrices=True)
         s_full = np.zeros(p)
         s_full[:s.size] = s
         small = s_full <= rcond * s_full[0]
@@ -283,9 +291,12 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     rcond : float
         Singular values of the equilibrated Jacobian below ``rcond`` times the
         largest are a rank defect, reported with the parameters involved.
+        Levenberg–Marquardt steps through rank-deficient iterates (the damped
+        step is defined there); the test is then made at the final values.
     oscillation_window : int
         Number of consecutive iterations whose corrections reverse direction
-        (and whose cost does not fall) before Gauss–Newton stops as oscillating.
+        (and whose cost does not fall, and whose corrections do not shrink to
+        under half the previous ones) before Gauss–Newton stops as oscillating.
 
     Returns
     -------
