@@ -42,11 +42,18 @@ def simulation_summary(project: ThreedProject, sim: ThreedSimulation) -> dict[st
                                   "high": c.high, "consistent": c.consistent} for c in cov[name]]
         rows[name] = entry
     statuses = {s: sim.status.count(s) for s in sorted(set(sim.status))}
+    shown = min(sim.cases, 5)
+    first = {}
+    for k, name in enumerate(PARAMETERS):
+        f, _ = _converter(project, name)
+        first[name] = {"sigma": (sim.std[:shown, k] * f).tolist(), "true_error": (sim.true_errors[:shown, k] * f).tolist(),
+                       "last_correction": (sim.last_corrections[:shown, k] * f).tolist()}
     return {"sapgo_version": __version__, "command": "threed-simulate", "project": str(project.path),
             "title": project.title, "units": dict(project.units), "cases": sim.cases, "seed": sim.seed,
             "control_points": len(project.control_ids), "status_counts": statuses,
             "sigma0_predefined": sim.sigma0_apriori / project.model_factor,
-            "sigma0_mean": float(np.mean(sim.sigma0)) / project.model_factor, "parameters": rows}
+            "sigma0_mean": float(np.mean(sim.sigma0)) / project.model_factor, "parameters": rows,
+            "first_cases": first}
 
 
 def simulation_text_report(summary: dict[str, Any]) -> str:
@@ -69,6 +76,16 @@ def simulation_text_report(summary: dict[str, Any]) -> str:
     w("\n  expected RMS: σ predicted from the stated σ (a priori); (a post.): scaled by each case's computed σ0.\n"
       "  coverage uses the a posteriori σ, as THREED printed it; * marks a fraction whose 99 % binomial\n"
       "  interval excludes the normal expectation.\n")
+    first = summary["first_cases"]
+    shown = len(next(iter(first.values()))["sigma"])
+    w(f"\nTRUE ERRORS AGAINST σ IN THE FIRST {shown} CASES (cf. Wong 1975, Table 1)\n")
+    head = "".join(f"{'case ' + str(c + 1):>10}" for c in range(shown))
+    w(f"  {'parameter':<8} {'':<15}{head}\n")
+    for name, d in first.items():
+        unit = summary["parameters"][name]["unit"]
+        for label, key in (("σ", "sigma"), ("true error", "true_error"), ("last corr.", "last_correction")):
+            w(f"  {name if key == 'sigma' else '':<8} {label + ' [' + unit + ']' if key == 'sigma' else label:<15}"
+              + "".join(f"{v:10.3g}" for v in d[key]) + "\n")
     return out.getvalue()
 
 
