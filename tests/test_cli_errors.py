@@ -117,7 +117,7 @@ class Case:
     toml: Callable[[str], str] | None = None
     model: Callable[[str], str] | None = None
     ground: Callable[[str], str] | None = None
-    file: str = PROJECT               # basename the message must name
+    file: str = PROJECT               # basename the message must name ("" where an option is at fault)
     line: int | None = None           # then "FILE:LINE" must appear
     field: str | None = None          # then "field 'FIELD'" must appear
     says: tuple[str, ...] = ()        # further substrings
@@ -162,7 +162,7 @@ THREED_CASES = {
     # point ids
     "unknown-point-id": Case(model=set_cell("27", "point", "999"), file=M, line=2, field="point",
                              says=("unknown point id '999'", GROUND)),
-    "check-point-not-in-ground": Case(model=chain(set_cell("2", "role", "check")), file=M,
+    "check-point-not-in-ground": Case(model=set_cell("2", "role", "check"), file=M,
                                       line=MODEL_LINE["2"], field="point", says=("'2'",)),
     "duplicate-model-id": Case(model=set_cell("15", "point", "29"), file=M, line=4, field="point",
                                says=("duplicate id '29'", "line 3")),
@@ -207,6 +207,8 @@ THREED_CASES = {
     "ground-sigma-column-zero": Case(ground=chain(add_columns(sX="15", sY="10", sZ="25"),
                                                   set_cell("9", "sZ", "0.0")),
                                      file=G, line=3, field="sZ"),
+    "sigma-underflows": Case(model=chain(sig_cols, set_cell("30", "sz", "1e-300")), file=M, line=7,
+                             field="sz", says=("too small or too large",)),
     "toml-sigma-zero": Case(toml=replace("[0.010, 0.010, 0.010]", "[0.010, 0.0, 0.010]"),
                             field="model.sigma", says=("> 0",)),
     "toml-sigma-negative": Case(toml=replace("[15.0, 10.0, 25.0]", "-15.0"), field="ground.sigma",
@@ -224,7 +226,7 @@ THREED_CASES = {
     "toml-unknown-top-key": Case(toml=replace("[units]", "titel = 'x'\n[units]"), says=("'titel'",)),
     "toml-unknown-section": Case(toml=replace("[adjustment]", "[adjustmnt]"), says=("'adjustmnt'",)),
     "toml-unknown-adjustment-key": Case(toml=replace("sigma0 = 0.010", "sigma_0 = 0.010"),
-                                        says=("'sigma_0'", "[adjustment]")),
+                                        field="adjustment", says=("'sigma_0'", "[adjustment]")),
     "toml-unknown-model-key": Case(toml=replace("sigma = [0.010", "sigmas = [0.010"), says=("'sigmas'",)),
     "toml-unknown-ground-key": Case(toml=replace("[ground]", "[ground]\nfixd = true"), says=("'fixd'",)),
     "toml-unknown-units-key": Case(toml=replace("angles = ", "angle = "), says=("'angle'",)),
@@ -249,6 +251,8 @@ THREED_CASES = {
                                          field="parameters.kappa"),
     "fixed-and-sigma": Case(toml=lambda t: t + "\n[parameters]\nkappa = { fixed = 52.86, sigma = 0.05 }\n",
                             field="parameters.kappa"),
+    "scale-parameter-zero": Case(toml=lambda t: t + "\n[parameters]\nscale = { fixed = 0 }\n",
+                                 field="parameters.scale.fixed", says=("> 0",)),
     "bad-scale-option": Case(toml=replace("sigma0 = 0.010", "sigma0 = 0.010\nscale = 'posteriori'"),
                              field="adjustment.scale"),
 }
@@ -314,8 +318,9 @@ def test_good_project_writes_everything(tmp_path, capsys):
 SIMULATE_CASES = {
     "project-duplicate-id": (Case(ground=set_cell("10", "point", "9"), file=G, line=4, field="point"), []),
     "project-bad-sigma": (Case(toml=replace("[15.0, 10.0, 25.0]", "[15.0, 0, 25.0]"), field="ground.sigma"), []),
-    "cases-zero": (Case(says=("--cases",)), ["--cases", "0"]),
-    "scale-negative": (Case(says=("--scale",)), ["--scale", "-1"]),
+    # an option, not a file, is at fault: the message names the option
+    "cases-zero": (Case(file="", says=("--cases", "at least 1")), ["--cases", "0"]),
+    "scale-negative": (Case(file="", says=("--scale", "> 0")), ["--scale", "-1"]),
 }
 
 
@@ -325,10 +330,7 @@ def test_simulate_bad_input(tmp_path, capsys, case, opts):
     out, js = tmp_path / "out", tmp_path / "sim.json"
     rc, stdout, err = run_main(["threed-simulate", str(project), "--cases", "2", *opts,
                                 "--out", str(out), "--json", str(js)], capsys)
-    if not case.says or case.says[0] not in ("--cases", "--scale"):
-        assert_one_line_error(rc, err, case)
-    else:  # an option, not a file, is at fault: the message names the option
-        assert rc == 2 and err.count("\n") == 1 and err.startswith("sapgo: error: ") and case.says[0] in err
+    assert_one_line_error(rc, err, case)
     assert stdout == ""
     assert_nothing_written(out, js)
     assert not out.exists()
@@ -348,6 +350,7 @@ SURFACE_CASES = {
                   ["--sigma", "1", "1", "1"]),
     "two-points": (Case(file=G, says=("three",)), lambda t: "\n".join(t.splitlines()[:3]) + "\n",
                    ["--sigma", "1", "1", "1"]),
+    "sigma-option-zero": (Case(file="", says=("--sigma", "> 0")), None, ["--sigma", "0", "1", "1"]),
     "unknown-unit": (Case(file="", says=("--units", "'yd'")), None, ["--units", "yd", "--sigma", "1", "1", "1"]),
 }
 

@@ -474,17 +474,20 @@ def _square_network(fixed=False):
     return prob
 
 
-def test_rank_deficiency_free_network_has_three_directions():
+@pytest.mark.parametrize("method", ["gauss-newton", "levenberg-marquardt"])
+def test_rank_deficiency_free_network_has_three_directions(method):
     prob = _square_network()
+    prob.parameter_sets["pts"].values += np.array([[0.01, -0.02], [0.0, 0.01], [-0.01, 0.0], [0.02, 0.01]])
     labels = prob.unknown_labels()
     # precondition: the rigid motions really are null vectors of J
     _, J = prob.linearize()
     tx = np.tile([1.0, 0.0], 4)
     ty = np.tile([0.0, 1.0], 4)
-    rot = np.column_stack([-SQUARE[:, 1], SQUARE[:, 0]]).ravel()
-    np.testing.assert_allclose(J @ np.column_stack([tx, ty, rot]), 0.0, atol=1e-12)
+    P = prob.parameter_sets["pts"].values
+    rot = np.column_stack([-P[:, 1], P[:, 0]]).ravel()
+    np.testing.assert_allclose(J @ np.column_stack([tx, ty, rot]), 0.0, atol=1e-10)
     with pytest.raises(RankDeficiencyError) as ei:
-        solve(prob)
+        solve(prob, method=method)
     e = ei.value
     assert isinstance(e, SapgoError)
     assert len(e.null_space) == 3
@@ -518,7 +521,8 @@ def test_rank_deficiency_rotation_about_fixed_point():
     assert "pts[B].X" not in str(e) and "pts[D].Y" not in str(e)
 
 
-def test_rank_deficiency_unobserved_parameter_named():
+@pytest.mark.parametrize("method", ["gauss-newton", "levenberg-marquardt"])
+def test_rank_deficiency_unobserved_parameter_named(method):
     prob = Problem()
     prob.add_parameters("pts", np.column_stack([SQUARE, np.zeros(4)]), ids=["A", "B", "C", "D"],
                         components=("X", "Y", "Z"), fixed=np.array([[True] * 3, [True] * 3] + [[False] * 3] * 2))
@@ -526,12 +530,12 @@ def test_rank_deficiency_unobserved_parameter_named():
     def model(p):
         return p[:, :2], [np.broadcast_to(np.eye(2, 3), (p.shape[0], 2, 3))]
 
-    # C is observed in X and Y, D only in its prior... nothing observes C.Z or D.Z
+    # C and D are observed in X and Y only: nothing observes C.Z or D.Z
     prob.add_observations(ObservationGroup(
         "xy", SQUARE[2:], np.broadcast_to(np.eye(2) * 1e-4, (2, 2, 2)), [("pts", [2, 3])], model,
         ["C", "D"], ("x", "y")))
     with pytest.raises(RankDeficiencyError) as ei:
-        solve(prob)
+        solve(prob, method=method)
     e = ei.value
     assert e.null_space == [[("pts[C].Z", 1.0)], [("pts[D].Z", 1.0)]]
     msg = str(e)
@@ -586,10 +590,6 @@ def test_whitener_whitens():
         Problem(0.0)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "engine bug: whitener's symmetry test is per entry (np.isclose rtol=1e-10, atol=0), so a covariance "
-    "computed as (R·σ²I)·Rᵀ, symmetric to 2e-17 of its scale, is rejected because its zero off-diagonal "
-    "entries differ by rounding"))
 def test_rounding_level_asymmetry_is_accepted():
     # (R @ (3.4524143486308922·I)) @ R.T as numpy computes it for some rotation R
     cov = np.array([[3.4524143486308922, -4.097160139914077e-17],
@@ -756,9 +756,6 @@ def test_gauss_newton_non_finite_is_diverging_and_restores_values():
     np.testing.assert_array_equal(prob.parameter_sets["x"].values, [[-50.0]])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "engine bug: LM reports status 'converged' ('at a minimum to machine precision') when the damping "
-    "hits its 1e16 ceiling without an acceptable step, here at x = -50 far from the minimum x = 0"))
 def test_levenberg_marquardt_does_not_claim_convergence_when_stuck():
     res = solve(scalar_problem(np.exp, np.exp, -50.0, [1.0, 1.0]), method="levenberg-marquardt")
     assert res.status != "converged" or abs(res.x[0]) < 1.0
@@ -783,9 +780,6 @@ def test_levenberg_marquardt_on_linear_problem_equals_gauss_newton():
     np.testing.assert_allclose(lm.covariance(), gn.covariance(), rtol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "engine bug: Iteration.damping is documented as the damping λ used, but solve() records λ after the "
-    "post-acceptance update (λ·max(1/3, 1−(2ρ−1)³)), i.e. the λ of the next iteration"))
 def test_levenberg_marquardt_records_damping_used():
     rng = np.random.default_rng(4)
     B = rng.normal(size=(8, 1, 2))

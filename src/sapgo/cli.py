@@ -22,13 +22,17 @@ from typing import Sequence
 import numpy as np
 
 from . import __version__
-from .errors import SapgoError
+from .errors import InputError, SapgoError
 
 
 def _write(files: dict[Path, str]) -> None:
     from .io import write_outputs
     if files:
-        write_outputs(files)
+        try:
+            write_outputs(files)
+        except OSError as exc:
+            where = exc.filename if exc.filename is not None else ", ".join(map(str, files))
+            raise SapgoError(f"cannot write {where}: {exc.strerror or exc}") from None
 
 
 def _cmd_threed(args: argparse.Namespace) -> int:
@@ -95,7 +99,10 @@ def _cmd_surface(args: argparse.Namespace) -> int:
     from .threed import surface_orientation
 
     ids, xyz, cov, unit = load_surface_points(args.points, args.units, args.sigma)
-    res = surface_orientation(xyz, cov, ids=ids, fix_scale=args.fix_scale)
+    try:
+        res = surface_orientation(xyz, cov, ids=ids, fix_scale=args.fix_scale)
+    except InputError as exc:  # the points of the table do not define a surface
+        raise InputError(exc.reason, file=args.points) from None
     summary = surface_summary(args.points, unit, res)
     report = surface_text_report(summary)
     _write({Path(args.json): to_json(summary)} if args.json else {})
@@ -152,7 +159,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        # Degenerate but valid input can make NumPy warn mid-computation; the
+        # engine checks its results for finiteness and reports in words.
+        with np.errstate(all="ignore"):
+            return args.func(args)
     except SapgoError as exc:
         print(f"sapgo: error: {exc}", file=sys.stderr)
         return 2

@@ -47,7 +47,10 @@ class RankDeficiencyError(SapgoError):
     ----------
     null_space : list of list of (str, float)
         One entry per undetermined direction: the parameters that take part in
-        it, with their normalised components, largest first.
+        it, with their components, largest first, normalised to a largest
+        magnitude of 1. Components are in equilibrated coordinates (each
+        parameter scaled by the norm of its Jacobian column), so parameters of
+        different units compare; components below 0.1 are left out.
     """
 
     def __init__(self, message: str, null_space: list[list[tuple[str, float]]]) -> None:

@@ -14,7 +14,9 @@ def write_outputs(files: Mapping[str | os.PathLike, str]) -> list[Path]:
     Every file is first written to a temporary file in its own directory and
     flushed to disk; only when all are written are they renamed into place
     (``os.replace`` is atomic on POSIX and Windows). If anything fails before
-    the renames, no target is touched.
+    the renames, no target is touched; if a rename fails, the files this call
+    had already put in place where none existed are removed again (a file
+    that existed is left whole, old or new). No temporary file remains.
 
     Parameters
     ----------
@@ -25,20 +27,29 @@ def write_outputs(files: Mapping[str | os.PathLike, str]) -> list[Path]:
     list of Path written
     """
     staged: list[tuple[Path, Path]] = []
+    placed: list[Path] = []
+    existed: set[Path] = set()
     try:
         for target, text in files.items():
             target = Path(target)
             target.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+            staged.append((Path(tmp), target))
             with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
                 fh.write(text)
                 fh.flush()
                 os.fsync(fh.fileno())
-            staged.append((Path(tmp), target))
+        existed = {target for _, target in staged if target.exists()}
+        for tmp, target in staged:
+            os.replace(tmp, target)
+            placed.append(target)
     except BaseException:
+        # Take back what this call put in place where nothing was before, so a
+        # failed run leaves no partial set of new files; drop every temporary.
+        for target in placed:
+            if target not in existed:
+                target.unlink(missing_ok=True)
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
         raise
-    for tmp, target in staged:
-        os.replace(tmp, target)
     return [t for _, t in staged]

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import io
+import math
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
 from .. import __version__
+from ..errors import InputError
 from ..geometry import format_dms, rad_to_arcsec
 from ..threed import PARAMETERS, SurfaceOrientation
 from .tables import read_table
@@ -19,6 +21,8 @@ def load_surface_points(path: str | Path, unit: str = "m", sigma: Sequence[float
                         ) -> tuple[list[str], np.ndarray, np.ndarray, str]:
     """Read ``point, X, Y, Z, sX, sY, sZ [, rXY, rXZ, rYZ]``; returns SI arrays."""
     f = length_factor(unit, where="--units")
+    if sigma is not None and not all(math.isfinite(v) and v > 0 for v in sigma):
+        raise InputError(f"expected three σ > 0, got {list(sigma)}", field="--sigma")
     t = read_table(path, required=("point", "X", "Y", "Z"))
     ids = t.ids("point")
     xyz = t.numbers(("X", "Y", "Z")) * f

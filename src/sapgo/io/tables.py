@@ -99,6 +99,13 @@ class Table:
         names the row. ``scale`` converts σ to SI.
         """
         sig = self.numbers(sigma_cols, default=default_sigma, positive=True) * scale
+        with np.errstate(over="ignore", under="ignore"):
+            var = sig * sig
+        bad = np.argwhere(~(np.isfinite(var) & (var > 0)))
+        if bad.size:
+            i, j = (int(k) for k in bad[0])
+            raise self.error(i, sigma_cols[j], f"{sig[i, j] / scale:g} is too small or too large for a "
+                             "standard error (its square is not a positive finite number)")
         rho = self.numbers(corr_cols, default=[0.0] * len(corr_cols), bounds=(-1.0, 1.0))
         R = np.broadcast_to(np.eye(3), (len(self.rows), 3, 3)).copy()
         for k, (a, b) in enumerate(((0, 1), (0, 2), (1, 2))):

@@ -218,10 +218,7 @@ def load_threed_project(path: str | Path) -> ThreedProject:
     _check_not_collinear(ctrl_model, mt, ctrl, "model")
 
     asec = _section(doc, "adjustment", path, required=False)
-    allowed = {"sigma0", "scale", "max_iterations", "sigma0_rtol", "method"}
-    bad = set(asec) - allowed
-    if bad:
-        raise InputError(f"unknown key(s) {sorted(bad)} in [adjustment]; expected {sorted(allowed)}", file=str(path))
+    _check_keys(asec, {"sigma0", "scale", "max_iterations", "sigma0_rtol", "method"}, path, "adjustment")
     sigma0 = (_number(asec["sigma0"], path, "adjustment.sigma0", positive=True) * fm
               if "sigma0" in asec else float(np.sqrt(m_cov[ctrl[0], 0, 0])))
     options: dict[str, Any] = {}
@@ -259,13 +256,14 @@ def load_threed_project(path: str | Path) -> ThreedProject:
         if "sigma" in spec and "value" not in spec:
             raise InputError("a weighted parameter needs its measured value: { value = V, sigma = S }",
                              file=str(path), field=where + ".value")
+        pos = name == "scale"  # model units per ground unit: a negative or zero scale is no similarity
         if "fixed" in spec:
-            params[name] = ParameterSpec("fixed", _number(spec["fixed"], path, where + ".fixed") * unit)
+            params[name] = ParameterSpec("fixed", _number(spec["fixed"], path, where + ".fixed", pos) * unit)
         elif "sigma" in spec:
-            params[name] = ParameterSpec("weighted", _number(spec.get("value"), path, where + ".value") * unit,
+            params[name] = ParameterSpec("weighted", _number(spec.get("value"), path, where + ".value", pos) * unit,
                                          _number(spec["sigma"], path, where + ".sigma", positive=True) * unit)
         else:
-            params[name] = ParameterSpec("free", _number(spec["value"], path, where + ".value") * unit)
+            params[name] = ParameterSpec("free", _number(spec["value"], path, where + ".value", pos) * unit)
 
     title = doc.get("title", path.stem)
     check = [i for i in others if roles[i] == "check"]

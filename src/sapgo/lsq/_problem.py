@@ -93,7 +93,9 @@ class ObservationGroup:
     _whitener: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
-        self.observed = np.atleast_2d(np.asarray(self.observed, dtype=float))
+        obs = np.asarray(self.observed, dtype=float)
+        # A 1-D array is n scalar observations, not one observation of n components.
+        self.observed = obs.reshape(-1, 1) if obs.ndim == 1 else np.atleast_2d(obs)
         n, m = self.observed.shape
         cov = np.asarray(self.covariance, dtype=float)
         if cov.shape != (n, m, m):
@@ -133,7 +135,10 @@ def whitener(cov: np.ndarray, what: str = "covariance", ids: Sequence[str] | Non
     cov = np.asarray(cov, dtype=float)
     n, m, _ = cov.shape
     bad = ~np.all(np.isfinite(cov.reshape(n, -1)), axis=1)
-    asym = ~np.all(np.isclose(cov, np.swapaxes(cov, 1, 2), rtol=1e-10, atol=0.0).reshape(n, -1), axis=1)
+    # Symmetry to rounding, judged on each matrix's own scale.
+    scale = np.abs(np.diagonal(cov, axis1=1, axis2=2)).max(axis=1, initial=0.0)
+    with np.errstate(invalid="ignore"):
+        asym = ~(np.abs(cov - np.swapaxes(cov, 1, 2)).reshape(n, -1).max(axis=1, initial=0.0) <= 1e-10 * scale)
     # The Cholesky of a stack fails as a whole; find the culprit with eigvalsh.
     eig = np.full((n, m), np.nan)
     eig[~bad] = np.linalg.eigvalsh(cov[~bad])
@@ -141,8 +146,10 @@ def whitener(cov: np.ndarray, what: str = "covariance", ids: Sequence[str] | Non
     if np.any(notpd):
         i = int(np.flatnonzero(notpd)[0])
         label = ids[i] if ids is not None else str(i)
-        raise InputError(f"{what} of '{label}' is not symmetric positive definite: {cov[i].tolist()}")
-    L = np.linalg.cholesky(cov)
+        why = ("has non-finite entries" if bad[i] else "is not symmetric" if asym[i]
+               else f"is not positive definite (smallest eigenvalue {eig[i].min():.3g})")
+        raise InputError(f"{what}: the covariance of '{label}' {why}")
+    L = np.linalg.cholesky(0.5 * (cov + np.swapaxes(cov, 1, 2)))
     eye = np.broadcast_to(np.eye(m), cov.shape)
     return np.linalg.solve(L, eye)
 

@@ -109,7 +109,10 @@ class _Factor:
 
     def step(self, r: np.ndarray, lam: float = 0.0) -> np.ndarray:
         g = self.U.T @ r
-        coef = g / self.s if lam == 0.0 else self.s * g / (self.s ** 2 + lam)
+        # Exactly zero singular values occur only at rank-deficient LM iterates;
+        # the damped step ignores them, the plain one must not divide by them.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            coef = np.where(self.s > 0, g / self.s, 0.0) if lam == 0.0 else self.s * g / (self.s ** 2 + lam)
         return -self.D * (self.Vt.T @ coef)
 
     def inverse(self) -> np.ndarray:
@@ -138,7 +141,9 @@ class LeastSquaresResult:
     Attributes
     ----------
     status : str
-        ``"converged"``, ``"max_iterations"``, ``"oscillating"`` or ``"diverging"``.
+        ``"converged"``, ``"max_iterations"``, ``"oscillating"``, ``"diverging"``
+        or (Levenberg–Marquardt) ``"stalled"``: no step lowers the cost
+        although the gradient does not vanish.
     message : str
         One sentence saying why the iteration stopped.
     history : list of Iteration
@@ -356,6 +361,7 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                 predicted = cost - float(np.sum((r + (J @ dx)) ** 2))
                 rho = (cost - c_try) / predicted if predicted > 0 else -1.0
                 if rho > 0:
+                    damping = lam
                     lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
                     nu = 2.0
                     break
@@ -365,9 +371,18 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                     break
             if rho <= 0:
                 problem.set_vector(x)
-                status, message = "converged", "no correction lowers the cost any further (at a minimum to machine precision)"
+                # No step lowers the cost: a minimum if the full Gauss–Newton
+                # correction is negligible there (against σ or against the
+                # value itself, for residuals at rounding level as in NIST
+                # Lanczos1), otherwise stuck (e.g. a vanishing Jacobian).
+                gn = np.abs(factor.step(r))
+                tol = np.maximum(1e-6 * np.nan_to_num(sd), 1e-8 * np.abs(x))
+                if np.all(gn <= tol):
+                    status, message = "converged", "no correction lowers the cost any further (at a minimum to machine precision)"
+                else:
+                    status, message = "stalled", (f"no correction lowers the cost although the gradient does not "
+                                                  f"vanish (iteration {it}): not at a minimum")
                 break
-            damping = lam
             r_new, J_new = problem.linearize()
         cost_new = float(r_new @ r_new)
         ratio = (float("nan") if factor.deficient else
@@ -393,7 +408,10 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         best_cost = min(best_cost, cost)
         factor = _Factor(J, labels, rcond, strict)
 
-        rule_s0 = (sigma0_rtol is not None and redundancy > 0
+        # A heavily damped step barely changes σ0 far from the minimum; the σ0
+        # rule only counts for steps that are Gauss–Newton steps to 1 %.
+        undamped = damping < 0.01 * float(factor.s[-1] ** 2) if method != "gauss-newton" else True
+        rule_s0 = (sigma0_rtol is not None and redundancy > 0 and undamped
                    and abs(history[-1].sigma0 - history[-2].sigma0) < sigma0_rtol * s0)
         rule_dx = correction_tol is not None and bool(ratio < correction_tol)
         if rule_s0 or rule_dx:
