@@ -58,33 +58,25 @@ def _cmd_threed(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .geometry.similarity import similarity_from_points
-    from .io.threed_project import load_threed_project
     from .io.threed_report import to_json
-    from .io.threed_sim_report import simulation_summary, simulation_text_report
+    from .io.threed_sim_report import simulation_csv, simulation_summary, simulation_text_report
+    from .io.threed_simulation_project import load_threed_simulation, run_threed_simulation
 
-    project = load_threed_project(args.project)
-    if args.cases < 1:
+    setup = load_threed_simulation(args.project)
+    if args.cases is not None and args.cases < 1:
         raise SapgoError(f"--cases must be at least 1, got {args.cases}")
-    fm, fg = project.model_factor, project.ground_factor
-    if args.scale is not None:
-        if not args.scale > 0:
-            raise SapgoError(f"--scale must be > 0, got {args.scale}")
-        lam = args.scale * fm / fg
-    else:
-        lam = similarity_from_points(project.ground_control, project.model_control)[0]
-    from .threed import simulate
-    sim = simulate(project.ground_control, ground_cov=project.ground_control_cov,
-                   model_cov=project.model_control_cov, scale=lam,
-                   rotation=np.radians(args.rotation), cases=args.cases, seed=args.seed,
-                   parameters=project.parameters, sigma0=project.sigma0)
-    summary = simulation_summary(project, sim)
+    if args.scale is not None and not args.scale > 0:
+        raise SapgoError(f"--scale must be > 0, got {args.scale}")
+    sim = run_threed_simulation(
+        setup, cases=args.cases, seed=args.seed,
+        scale=None if args.scale is None else args.scale * setup.model_factor / setup.ground_factor,
+        rotation=None if args.rotation is None else np.radians(args.rotation))
+    summary = simulation_summary(setup, sim)
     report = simulation_text_report(summary)
     files: dict[Path, str] = {}
     if args.out:
-        from .io.threed_sim_report import simulation_csv
         files[Path(args.out) / "simulation_report.txt"] = report
-        files[Path(args.out) / "simulation_cases.csv"] = simulation_csv(project, sim)
+        files[Path(args.out) / "simulation_cases.csv"] = simulation_csv(setup, sim)
     if args.json:
         files[Path(args.json)] = to_json(summary)
     _write(files)
@@ -129,14 +121,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("threed-simulate", help="predict orientation accuracy by simulation and check σ "
                        "against true errors")
-    s.add_argument("project", help="THREED project: its control points' ground coordinates are the truth; "
-                   "ground and model σ as declared")
-    s.add_argument("--cases", type=int, default=100, help="independent cases (default 100)")
-    s.add_argument("--seed", type=int, default=0, help="random seed; case c uses default_rng([seed, c])")
-    s.add_argument("--scale", type=float, help="model scale, model units per ground unit "
-                   "(default: that of the project's data)")
-    s.add_argument("--rotation", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("OMEGA", "PHI", "KAPPA"),
-                   help="true rotation in degrees (default 0 0 0)")
+    s.add_argument("project", help="simulation set-up ([simulation] manifest), or a THREED project whose "
+                   "control points' ground coordinates are taken as the truth")
+    s.add_argument("--cases", type=int, help="independent cases (default: the set-up's, or 100)")
+    s.add_argument("--seed", type=int, help="random seed; case c uses default_rng([seed, c]) (default: the set-up's, or 0)")
+    s.add_argument("--scale", type=float, help="true model scale, model units per ground unit "
+                   "(default: the set-up's, or that of the project's data)")
+    s.add_argument("--rotation", type=float, nargs=3, metavar=("OMEGA", "PHI", "KAPPA"),
+                   help="true rotation in degrees (default: the set-up's, or 0 0 0)")
     s.add_argument("--out", metavar="DIR", help="write simulation_report.txt and simulation_cases.csv into DIR")
     s.add_argument("--json", metavar="PATH", help="write the summary as JSON")
     s.add_argument("--quiet", action="store_true")

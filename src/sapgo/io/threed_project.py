@@ -42,7 +42,7 @@ from .tables import Table, read_table
 from .units import angle_factor, length_factor
 
 ROLES = ("control", "pass", "check")
-_TOP_KEYS = {"title", "units", "adjustment", "model", "ground", "parameters"}
+_TOP_KEYS = {"title", "units", "adjustment", "model", "ground", "parameters", "simulation"}
 
 
 @dataclass
@@ -137,18 +137,7 @@ def _unit(factor: Any, unit: Any, path: Path, where: str) -> float:
         raise InputError(exc.reason, file=str(path), field=where) from None
 
 
-def load_threed_project(path: str | Path) -> ThreedProject:
-    """Read and check a THREED project file.
-
-    Raises
-    ------
-    InputError
-        For any problem in the manifest or its tables, naming file, line and
-        field: unknown point ids, duplicate ids, non-numeric or missing fields,
-        σ ≤ 0, correlations that make a covariance not positive definite,
-        fewer than three control points.
-    """
-    path = Path(path)
+def _read_toml(path: Path) -> dict:
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
@@ -161,7 +150,10 @@ def load_threed_project(path: str | Path) -> ThreedProject:
     unknown = set(doc) - _TOP_KEYS
     if unknown:
         raise InputError(f"unknown key(s) {sorted(unknown)}; expected {sorted(_TOP_KEYS)}", file=str(path))
-    base = path.parent
+    return doc
+
+
+def _read_units(doc: dict, path: Path) -> tuple[dict[str, str], float, float, float]:
     units_sec = _section(doc, "units", path, required=False)
     _check_keys(units_sec, {"model", "ground", "angles"}, path, "units")
     units = {"model": units_sec.get("model", "m"), "ground": units_sec.get("ground", "m"),
@@ -169,58 +161,39 @@ def load_threed_project(path: str | Path) -> ThreedProject:
     fm = _unit(length_factor, units["model"], path, "units.model")
     fg = _unit(length_factor, units["ground"], path, "units.ground")
     fa = _unit(angle_factor, units["angles"], path, "units.angles")
+    return units, fm, fg, fa
 
-    msec = _section(doc, "model", path)
-    gsec = _section(doc, "ground", path)
-    _check_keys(msec, {"file", "sigma"}, path, "model")
-    _check_keys(gsec, {"file", "sigma", "fixed"}, path, "ground")
-    for sec, name in ((msec, "model"), (gsec, "ground")):
-        if "file" not in sec or not isinstance(sec["file"], str):
-            raise InputError("needs file = \"TABLE.csv\"", file=str(path), field=f"{name}.file")
 
-    mt = read_table(base / msec["file"], required=("point", "x", "y", "z"))
-    gt = read_table(base / gsec["file"], required=("point", "X", "Y", "Z"))
-    m_ids = mt.ids("point")
+def _read_ground(gsec: dict, path: Path, fg: float) -> tuple[Table, list[str], np.ndarray, np.ndarray | None]:
+    """The ground table: ids, coordinates [m] and covariances [m²] (None if fixed)."""
+    if "file" not in gsec or not isinstance(gsec["file"], str):
+        raise InputError("needs file = \"TABLE.csv\"", file=str(path), field="ground.file")
+    gt = read_table(path.parent / gsec["file"], required=("point", "X", "Y", "Z"))
     g_ids = gt.ids("point")
-    g_pos = {i: k for k, i in enumerate(g_ids)}
-    m_xyz = mt.numbers(("x", "y", "z")) * fm
-    m_sigma = _sigma3(msec.get("sigma"), path, "model.sigma")
-    m_cov = mt.covariances(("sx", "sy", "sz"), ("rxy", "rxz", "ryz"), m_sigma, scale=fm)
     g_xyz = gt.numbers(("X", "Y", "Z")) * fg
+    return gt, g_ids, g_xyz, _ground_cov(gsec, path, fg, gt)
+
+
+def _ground_cov(gsec: dict, path: Path, fg: float, gt: Table | None, n: int = 0) -> np.ndarray | None:
     g_fixed = gsec.get("fixed", False)
     if not isinstance(g_fixed, bool):
         raise InputError(f"expected true or false, got {g_fixed!r}", file=str(path), field="ground.fixed")
     g_sigma = _sigma3(gsec.get("sigma"), path, "ground.sigma")
-    has_sigma_cols = any(gt.has(c) for c in ("sX", "sY", "sZ"))
+    has_sigma_cols = gt is not None and any(gt.has(c) for c in ("sX", "sY", "sZ"))
     if not g_fixed and g_sigma is None and not has_sigma_cols:
         raise InputError("give the ground σ (sigma = [sX, sY, sZ] or columns sX, sY, sZ) or fixed = true",
                          file=str(path), field="ground.sigma")
-    g_cov = None if g_fixed else gt.covariances(("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"), g_sigma, scale=fg)
+    if g_fixed:
+        return None
+    if gt is None:
+        return np.broadcast_to(np.diag((np.array(g_sigma) * fg) ** 2), (n, 3, 3)).copy()
+    return gt.covariances(("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"), g_sigma, scale=fg)
 
-    roles = []
-    for i, pid in enumerate(m_ids):
-        role = mt.rows[i].get("role", "").lower() if mt.has("role") else ""
-        if role == "":
-            role = "control" if pid in g_pos else "pass"
-        if role not in ROLES:
-            raise mt.error(i, "role", f"'{role}' is not a role; expected one of {', '.join(ROLES)}")
-        if role in ("control", "check") and pid not in g_pos:
-            raise mt.error(i, "point", f"unknown point id '{pid}': a {role} point must be in the ground table {gt.path}")
-        roles.append(role)
-    ctrl = [i for i, r in enumerate(roles) if r == "control"]
-    others = [i for i, r in enumerate(roles) if r != "control"]
-    if len(ctrl) < 3:
-        raise InputError(f"{len(ctrl)} control point(s) common to the model and ground tables; "
-                         "at least three are needed", file=str(mt.path), field="point")
-    gi = [g_pos[m_ids[i]] for i in ctrl]
-    ctrl_model, ctrl_ground = m_xyz[ctrl], g_xyz[gi]
-    _check_not_collinear(ctrl_ground, gt, gi, "ground")
-    _check_not_collinear(ctrl_model, mt, ctrl, "model")
 
+def _read_adjustment(doc: dict, path: Path, fm: float) -> tuple[float | None, dict[str, Any]]:
     asec = _section(doc, "adjustment", path, required=False)
     _check_keys(asec, {"sigma0", "scale", "max_iterations", "sigma0_rtol", "method"}, path, "adjustment")
-    sigma0 = (_number(asec["sigma0"], path, "adjustment.sigma0", positive=True) * fm
-              if "sigma0" in asec else float(np.sqrt(m_cov[ctrl[0], 0, 0])))
+    sigma0 = _number(asec["sigma0"], path, "adjustment.sigma0", positive=True) * fm if "sigma0" in asec else None
     options: dict[str, Any] = {}
     if "scale" in asec:
         if asec["scale"] not in ("a posteriori", "a priori"):
@@ -237,7 +210,10 @@ def load_threed_project(path: str | Path) -> ThreedProject:
         if asec["method"] not in ("gauss-newton", "levenberg-marquardt"):
             raise InputError("expected \"gauss-newton\" or \"levenberg-marquardt\"", file=str(path), field="adjustment.method")
         options["method"] = asec["method"]
+    return sigma0, options
 
+
+def _read_parameters(doc: dict, path: Path, fm: float, fg: float, fa: float) -> dict[str, ParameterSpec]:
     params = {}
     for name, spec in _section(doc, "parameters", path, required=False).items():
         where = f"parameters.{name}"
@@ -264,7 +240,74 @@ def load_threed_project(path: str | Path) -> ThreedProject:
                                          _number(spec["sigma"], path, where + ".sigma", positive=True) * unit)
         else:
             params[name] = ParameterSpec("free", _number(spec["value"], path, where + ".value", pos) * unit)
+    return params
 
+
+def load_threed_project(path: str | Path) -> ThreedProject:
+    """Read and check a THREED project file.
+
+    Raises
+    ------
+    InputError
+        For any problem in the manifest or its tables, naming file, line and
+        field: unknown point ids, duplicate ids, non-numeric or missing fields,
+        σ ≤ 0, correlations that make a covariance not positive definite,
+        fewer than three control points.
+    """
+    path = Path(path)
+    doc = _read_toml(path)
+    if "simulation" in doc:
+        raise InputError("this is a simulation project ([simulation]); run it with sapgo threed-simulate",
+                         file=str(path), field="simulation")
+    units, fm, fg, fa = _read_units(doc, path)
+    msec = _section(doc, "model", path)
+    gsec = _section(doc, "ground", path)
+    _check_keys(msec, {"file", "sigma", "check"}, path, "model")
+    _check_keys(gsec, {"file", "sigma", "fixed"}, path, "ground")
+    if "file" not in msec or not isinstance(msec["file"], str):
+        raise InputError("needs file = \"TABLE.csv\"", file=str(path), field="model.file")
+    mt = read_table(path.parent / msec["file"], required=("point", "x", "y", "z"))
+    gt, g_ids, g_xyz, g_cov = _read_ground(gsec, path, fg)
+    m_ids = mt.ids("point")
+    g_pos = {i: k for k, i in enumerate(g_ids)}
+    m_xyz = mt.numbers(("x", "y", "z")) * fm
+    m_sigma = _sigma3(msec.get("sigma"), path, "model.sigma")
+    m_cov = mt.covariances(("sx", "sy", "sz"), ("rxy", "rxz", "ryz"), m_sigma, scale=fm)
+    as_check = msec.get("check", [])
+    if not isinstance(as_check, list) or not all(isinstance(c, (str, int)) for c in as_check):
+        raise InputError(f"expected a list of point ids, got {as_check!r}", file=str(path), field="model.check")
+    as_check = {str(c) for c in as_check}
+    missing = as_check - set(m_ids)
+    if missing:
+        raise InputError(f"check point(s) {sorted(missing)} are not in the model table {mt.path}",
+                         file=str(path), field="model.check")
+
+    roles = []
+    for i, pid in enumerate(m_ids):
+        role = mt.rows[i].get("role", "").lower() if mt.has("role") else ""
+        if role == "":
+            role = "control" if pid in g_pos else "pass"
+        if role not in ROLES:
+            raise mt.error(i, "role", f"'{role}' is not a role; expected one of {', '.join(ROLES)}")
+        if pid in as_check:
+            role = "check"
+        if role in ("control", "check") and pid not in g_pos:
+            raise mt.error(i, "point", f"unknown point id '{pid}': a {role} point must be in the ground table {gt.path}")
+        roles.append(role)
+    ctrl = [i for i, r in enumerate(roles) if r == "control"]
+    others = [i for i, r in enumerate(roles) if r != "control"]
+    if len(ctrl) < 3:
+        raise InputError(f"{len(ctrl)} control point(s) common to the model and ground tables; "
+                         "at least three are needed", file=str(mt.path), field="point")
+    gi = [g_pos[m_ids[i]] for i in ctrl]
+    ctrl_model, ctrl_ground = m_xyz[ctrl], g_xyz[gi]
+    _check_not_collinear(ctrl_ground, gt, gi, "ground")
+    _check_not_collinear(ctrl_model, mt, ctrl, "model")
+
+    sigma0, options = _read_adjustment(doc, path, fm)
+    if sigma0 is None:
+        sigma0 = float(np.sqrt(m_cov[ctrl[0], 0, 0]))
+    params = _read_parameters(doc, path, fm, fg, fa)
     title = doc.get("title", path.stem)
     check = [i for i in others if roles[i] == "check"]
     return ThreedProject(

@@ -12,12 +12,12 @@ import numpy as np
 from .. import __version__
 from ..geometry import rad_to_arcsec
 from ..threed import PARAMETERS, ThreedSimulation
-from .threed_project import ThreedProject
+from .threed_simulation_project import ThreedSimulationSetup
 
 _ANGLES = ("omega", "phi", "kappa")
 
 
-def _converter(project: ThreedProject, name: str) -> tuple[float, str]:
+def _converter(project: ThreedSimulationSetup, name: str) -> tuple[float, str]:
     """Factor from SI and unit label for one parameter's errors and σ."""
     if name in _ANGLES:
         return float(rad_to_arcsec(1.0)), "arcsec"
@@ -26,7 +26,7 @@ def _converter(project: ThreedProject, name: str) -> tuple[float, str]:
     return 1.0 / project.ground_factor, project.units["ground"]
 
 
-def simulation_summary(project: ThreedProject, sim: ThreedSimulation) -> dict[str, Any]:
+def simulation_summary(project: ThreedSimulationSetup, sim: ThreedSimulation) -> dict[str, Any]:
     """Summary in declared units: per parameter expected RMS, true RMS, coverage."""
     cov = sim.coverage("a posteriori")
     rows = {}
@@ -89,7 +89,7 @@ def simulation_text_report(summary: dict[str, Any]) -> str:
     return out.getvalue()
 
 
-def simulation_csv(project: ThreedProject, sim: ThreedSimulation) -> str:
+def simulation_csv(project: ThreedSimulationSetup, sim: ThreedSimulation) -> str:
     """One row per case and parameter: estimate, σ, true error, last correction."""
     buf = io.StringIO()
     wr = csv.writer(buf, lineterminator="\n")

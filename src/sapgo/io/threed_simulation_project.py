@@ -1,0 +1,171 @@
+"""THREED simulation set-ups: the configuration a mission designer studies.
+
+Either a THREED project (its control points' ground coordinates are taken as
+the truth, its σ as stated, its model scale as the truth), or a manifest with
+a ``[simulation]`` section, e.g. the 1975 paper's coordinate-transformation
+case (``examples/threed-simulation/wong1975_case2.toml``)::
+
+    title = "Wong (1975) Table 1, case 2"
+
+    [units]
+    model = "m"
+    ground = "m"
+    angles = "deg"
+
+    [simulation]
+    grid = [5, 5]                  # control points in a rectangular array ...
+    extent = [125000.0, 125000.0]  # ... over this area, ground units
+    scale = 1.0                    # true scale, model units per ground unit
+    rotation = [0.0, 0.0, 0.0]     # true ω, φ, κ in [units].angles
+    cases = 200
+    seed = 1975
+
+    [model]
+    sigma = [0.1, 0.1, 0.1]        # model units
+
+    [ground]
+    sigma = [10.0, 10.0, 10.0]     # ground units; or file = "control.csv"
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..geometry.similarity import similarity_from_points
+from ..threed import ParameterSpec, ThreedSimulation, simulate
+from .threed_project import (_check_keys, _ground_cov, _number, _read_adjustment, _read_ground,
+                             _read_parameters, _read_toml, _read_units, _section, _sigma3,
+                             load_threed_project)
+from .units import length_factor
+
+
+@dataclass
+class ThreedSimulationSetup:
+    """Everything :func:`sapgo.threed.simulate` needs, in SI units.
+
+    Attributes
+    ----------
+    control_ids : list of str
+    ground : ndarray, shape (n, 3)
+        True ground coordinates of the control points [m].
+    ground_cov : ndarray (n, 3, 3) or None
+    model_cov : ndarray (n, 3, 3)
+    scale : float
+        True λ (model metres per ground metre).
+    rotation : ndarray (3,) [rad]
+    translation : ndarray (3,) or None [m] (None: the centroid)
+    cases, seed : int
+    """
+
+    path: Path
+    title: str
+    units: dict[str, str]
+    control_ids: list[str]
+    ground: np.ndarray
+    ground_cov: np.ndarray | None
+    model_cov: np.ndarray
+    scale: float
+    rotation: np.ndarray
+    translation: np.ndarray | None
+    cases: int
+    seed: int
+    parameters: dict[str, ParameterSpec]
+    sigma0: float
+
+    @property
+    def model_factor(self) -> float:
+        return length_factor(self.units["model"])
+
+    @property
+    def ground_factor(self) -> float:
+        return length_factor(self.units["ground"])
+
+
+def _vector(value, n: int, path: Path, where: str, positive: bool = False) -> np.ndarray:
+    if not isinstance(value, list) or len(value) != n:
+        raise InputError(f"expected a list of {n} numbers, got {value!r}", file=str(path), field=where)
+    return np.array([_number(v, path, where, positive) for v in value])
+
+
+def _integer(value, path: Path, where: str, minimum: int) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+        raise InputError(f"expected an integer ≥ {minimum}, got {value!r}", file=str(path), field=where)
+    return value
+
+
+def load_threed_simulation(path: str | Path) -> ThreedSimulationSetup:
+    """Read a simulation set-up (a ``[simulation]`` manifest or a THREED project)."""
+    path = Path(path)
+    doc = _read_toml(path)
+    if "simulation" not in doc:
+        p = load_threed_project(path)
+        lam = similarity_from_points(p.ground_control, p.model_control)[0]
+        return ThreedSimulationSetup(p.path, p.title, p.units, p.control_ids, p.ground_control,
+                                     p.ground_control_cov, p.model_control_cov, lam, np.zeros(3), None,
+                                     100, 0, p.parameters, p.sigma0)
+    units, fm, fg, fa = _read_units(doc, path)
+    sim = _section(doc, "simulation", path)
+    _check_keys(sim, {"grid", "extent", "origin", "scale", "rotation", "translation", "cases", "seed"},
+                path, "simulation")
+    msec = _section(doc, "model", path)
+    gsec = _section(doc, "ground", path)
+    _check_keys(msec, {"sigma"}, path, "model")
+    _check_keys(gsec, {"file", "sigma", "fixed"}, path, "ground")
+    if ("grid" in sim) == ("file" in gsec):
+        raise InputError("give the control either as [simulation] grid = [nx, ny] with extent, "
+                         "or as [ground] file = \"TABLE.csv\" (one of the two)", file=str(path), field="simulation.grid")
+    if "grid" in sim:
+        nx, ny = (_integer(v, path, "simulation.grid", 2) for v in _vector_raw(sim["grid"], path))
+        if "extent" not in sim:
+            raise InputError("a grid needs extent = [width, height] in ground units", file=str(path),
+                             field="simulation.extent")
+        ex = _vector(sim["extent"], 2, path, "simulation.extent", positive=True) * fg
+        origin = _vector(sim.get("origin", [0.0, 0.0, 0.0]), 3, path, "simulation.origin") * fg
+        xs, ys = np.linspace(0.0, ex[0], nx), np.linspace(0.0, ex[1], ny)
+        ground = np.array([[x, y, 0.0] for y in ys for x in xs]) + origin
+        ids = [str(i + 1) for i in range(len(ground))]
+        gcov = _ground_cov(gsec, path, fg, None, len(ground))
+    else:
+        gt, ids, ground, gcov = _read_ground(gsec, path, fg)
+        if len(ids) < 3:
+            raise InputError(f"{len(ids)} control point(s); at least three are needed", file=str(gt.path))
+    m_sigma = _sigma3(msec.get("sigma"), path, "model.sigma")
+    if m_sigma is None:
+        raise InputError("give the model σ: sigma = [sx, sy, sz]", file=str(path), field="model.sigma")
+    mcov = np.broadcast_to(np.diag((np.array(m_sigma) * fm) ** 2), (len(ground), 3, 3)).copy()
+    if "scale" not in sim:
+        raise InputError("give the true model scale (model units per ground unit)", file=str(path),
+                         field="simulation.scale")
+    scale = _number(sim["scale"], path, "simulation.scale", positive=True) * fm / fg
+    rotation = _vector(sim.get("rotation", [0.0, 0.0, 0.0]), 3, path, "simulation.rotation") * fa
+    translation = (_vector(sim["translation"], 3, path, "simulation.translation") * fg
+                   if "translation" in sim else None)
+    sigma0, _ = _read_adjustment(doc, path, fm)
+    return ThreedSimulationSetup(
+        path, str(doc.get("title", path.stem)), units, ids, ground, gcov, mcov, scale, rotation, translation,
+        _integer(sim.get("cases", 100), path, "simulation.cases", 1),
+        _integer(sim.get("seed", 0), path, "simulation.seed", 0),
+        _read_parameters(doc, path, fm, fg, fa), sigma0 if sigma0 is not None else m_sigma[0] * fm)
+
+
+def _vector_raw(value, path: Path) -> list:
+    if not isinstance(value, list) or len(value) != 2:
+        raise InputError(f"expected [nx, ny], got {value!r}", file=str(path), field="simulation.grid")
+    return value
+
+
+def run_threed_simulation(setup: ThreedSimulationSetup | str | Path, **overrides) -> ThreedSimulation:
+    """Run a simulation set-up: the Python twin of ``sapgo threed-simulate``.
+
+    ``overrides``: ``cases``, ``seed``, ``scale`` [SI], ``rotation`` [rad].
+    """
+    if not isinstance(setup, ThreedSimulationSetup):
+        setup = load_threed_simulation(setup)
+    kw = dict(scale=setup.scale, rotation=setup.rotation, cases=setup.cases, seed=setup.seed)
+    kw.update({k: v for k, v in overrides.items() if v is not None})
+    return simulate(setup.ground, ground_cov=setup.ground_cov, model_cov=setup.model_cov,
+                    translation=setup.translation, parameters=setup.parameters, sigma0=setup.sigma0, **kw)
