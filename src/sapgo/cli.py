@@ -25,14 +25,23 @@ from . import __version__
 from .errors import InputError, SapgoError
 
 
-def _write(files: dict[Path, str]) -> None:
+def _finish(args: argparse.Namespace, report: str, json_text: str, tables: dict[str, str]) -> int:
+    """Write ``--out DIR`` tables and ``--json PATH`` atomically, then print the report."""
     from .io import write_outputs
+    files: dict[Path, str] = {}
+    if getattr(args, "out", None):
+        files.update({Path(args.out) / name: text for name, text in tables.items()})
+    if args.json:
+        files[Path(args.json)] = json_text
     if files:
         try:
             write_outputs(files)
         except OSError as exc:
             where = exc.filename if exc.filename is not None else ", ".join(map(str, files))
             raise SapgoError(f"cannot write {where}: {exc.strerror or exc}") from None
+    if not args.quiet:
+        sys.stdout.write(report)
+    return 0
 
 
 def _cmd_threed(args: argparse.Namespace) -> int:
@@ -44,17 +53,8 @@ def _cmd_threed(args: argparse.Namespace) -> int:
     result = run_threed_project(project, **overrides)
     summary = threed_summary(project, result)
     report = threed_text_report(summary, corrections=args.corrections)
-    files: dict[Path, str] = {}
-    if args.out:
-        out = Path(args.out)
-        files[out / "report.txt"] = report
-        files.update({out / name: text for name, text in threed_csv_tables(summary).items()})
-    if args.json:
-        files[Path(args.json)] = to_json(summary)
-    _write(files)
-    if not args.quiet:
-        sys.stdout.write(report)
-    return 0
+    tables = {"report.txt": report, **threed_csv_tables(summary)}
+    return _finish(args, report, to_json(summary), tables)
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -73,16 +73,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         rotation=None if args.rotation is None else np.radians(args.rotation))
     summary = simulation_summary(setup, sim)
     report = simulation_text_report(summary)
-    files: dict[Path, str] = {}
-    if args.out:
-        files[Path(args.out) / "simulation_report.txt"] = report
-        files[Path(args.out) / "simulation_cases.csv"] = simulation_csv(setup, sim)
-    if args.json:
-        files[Path(args.json)] = to_json(summary)
-    _write(files)
-    if not args.quiet:
-        sys.stdout.write(report)
-    return 0
+    tables = {"simulation_report.txt": report, "simulation_cases.csv": simulation_csv(setup, sim)}
+    return _finish(args, report, to_json(summary), tables)
 
 
 def _cmd_surface(args: argparse.Namespace) -> int:
@@ -97,10 +89,7 @@ def _cmd_surface(args: argparse.Namespace) -> int:
         raise InputError(exc.reason, file=args.points) from None
     summary = surface_summary(args.points, unit, res)
     report = surface_text_report(summary)
-    _write({Path(args.json): to_json(summary)} if args.json else {})
-    if not args.quiet:
-        sys.stdout.write(report)
-    return 0
+    return _finish(args, report, to_json(summary), {})
 
 
 def build_parser() -> argparse.ArgumentParser:

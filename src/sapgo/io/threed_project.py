@@ -39,14 +39,14 @@ import numpy as np
 from ..errors import InputError
 from ..threed import PARAMETERS, ParameterSpec, ThreedResult, threed
 from .tables import Table, read_table
-from .units import angle_factor, length_factor
+from .units import DeclaredUnits, angle_factor, length_factor
 
 ROLES = ("control", "pass", "check")
 _TOP_KEYS = {"title", "units", "adjustment", "model", "ground", "parameters", "simulation"}
 
 
 @dataclass
-class ThreedProject:
+class ThreedProject(DeclaredUnits):
     """A THREED project, read and converted to SI units.
 
     Attributes
@@ -84,14 +84,6 @@ class ThreedProject:
     parameters: dict[str, ParameterSpec]
     sigma0: float
     options: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def model_factor(self) -> float:
-        return length_factor(self.units["model"])
-
-    @property
-    def ground_factor(self) -> float:
-        return length_factor(self.units["ground"])
 
 
 def _section(doc: dict, name: str, path: Path, required: bool = True) -> dict:

@@ -40,11 +40,11 @@ from ..threed import ParameterSpec, ThreedSimulation, simulate
 from .threed_project import (_check_keys, _ground_cov, _number, _read_adjustment, _read_ground,
                              _read_parameters, _read_toml, _read_units, _section, _sigma3,
                              load_threed_project)
-from .units import length_factor
+from .units import DeclaredUnits
 
 
 @dataclass
-class ThreedSimulationSetup:
+class ThreedSimulationSetup(DeclaredUnits):
     """Everything :func:`sapgo.threed.simulate` needs, in SI units.
 
     Attributes
@@ -75,14 +75,6 @@ class ThreedSimulationSetup:
     seed: int
     parameters: dict[str, ParameterSpec]
     sigma0: float
-
-    @property
-    def model_factor(self) -> float:
-        return length_factor(self.units["model"])
-
-    @property
-    def ground_factor(self) -> float:
-        return length_factor(self.units["ground"])
 
 
 def _vector(value, n: int, path: Path, where: str, positive: bool = False) -> np.ndarray:

@@ -25,3 +25,19 @@ def angle_factor(unit: str, *, where: str = "units") -> float:
         return ANGLE[unit]
     except (KeyError, TypeError):
         raise InputError(f"unknown angle unit {unit!r}; expected one of {sorted(ANGLE)}", field=where) from None
+
+
+class DeclaredUnits:
+    """Mixin for project objects with a ``units`` dict (``model``, ``ground``)."""
+
+    units: dict[str, str]
+
+    @property
+    def model_factor(self) -> float:
+        """Metres per model unit."""
+        return length_factor(self.units["model"])
+
+    @property
+    def ground_factor(self) -> float:
+        """Metres per ground unit."""
+        return length_factor(self.units["ground"])
