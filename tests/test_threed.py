@@ -225,3 +225,18 @@ def test_threed_rejects_too_few_and_collinear_points():
         threed(ground * 1e-3, ground, model_cov=np.full(3, 1e-5), ground_cov=np.full(3, 1.0))
     with pytest.raises(InputError, match="three"):
         threed(ground[:2], ground[:2], model_cov=np.full(3, 1e-5), ground_cov=np.full(3, 1.0))
+
+
+def test_variance_factor_test_rejects_at_its_level():
+    """Under correct σ the χ² test of m0 rejects in about α of the cases;
+    with σ stated twice too small it rejects nearly always."""
+    from sapgo.statistics import variance_factor_test
+    g = np.array([[x, y, 0.0] for x in np.linspace(0, 1e4, 3) for y in np.linspace(0, 1e4, 3)])
+    sim = simulate(g, ground_cov=np.full(3, 1.0), model_cov=np.full(3, 1e-3), scale=1e-4, cases=400, seed=3)
+    r = 3 * 9 + 3 * 9 - (7 + 3 * 9)
+    rejected = [not variance_factor_test(s, sim.sigma0_apriori, r).consistent for s in sim.sigma0]
+    # Binomial(400, 0.05): mean 20, sd 4.4; accept 5..38 (beyond ±3.4 sd).
+    assert 5 <= sum(rejected) <= 38
+    too_small = [not variance_factor_test(2 * s, sim.sigma0_apriori, r).consistent for s in sim.sigma0]
+    assert np.mean(too_small) > 0.95
+    assert variance_factor_test(1.0, 1.0, 0) is None

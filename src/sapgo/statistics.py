@@ -64,3 +64,57 @@ def coverage(errors: np.ndarray, sigma: np.ndarray, ks=(1.0, 2.0, 3.0),
         out.append(Coverage(float(k), hits / n if n else float("nan"), expected, float(lo), float(hi), n,
                             bool(lo <= expected <= hi)))
     return out
+
+
+@dataclass(frozen=True)
+class VarianceFactorTest:
+    """Two-sided χ² test of the computed σ0 against the predefined one.
+
+    Under the stated covariances, ``r · m0² / σ0²`` follows χ² with r degrees
+    of freedom (r the redundancy).
+
+    Attributes
+    ----------
+    statistic : float
+        ``r · m0² / σ0²``.
+    dof : int
+    p_value : float
+        Two-sided.
+    low, high : float
+        Acceptance interval of ``m0 / σ0`` at level ``alpha``.
+    consistent : bool
+    verdict : str
+        One sentence for a report.
+    """
+
+    statistic: float
+    dof: int
+    p_value: float
+    low: float
+    high: float
+    consistent: bool
+    verdict: str
+
+
+def variance_factor_test(sigma0: float, sigma0_apriori: float, redundancy: int,
+                         alpha: float = 0.05) -> VarianceFactorTest | None:
+    """χ² test of the variance factor; None when the redundancy is zero."""
+    if redundancy <= 0 or not np.isfinite(sigma0):
+        return None
+    ratio = sigma0 / sigma0_apriori
+    t = redundancy * ratio ** 2
+    cdf = stats.chi2.cdf(t, redundancy)
+    p = float(2 * min(cdf, 1 - cdf))
+    low = float(np.sqrt(stats.chi2.ppf(alpha / 2, redundancy) / redundancy))
+    high = float(np.sqrt(stats.chi2.ppf(1 - alpha / 2, redundancy) / redundancy))
+    ok = low <= ratio <= high
+    if ok:
+        verdict = (f"computed σ0 is consistent with the predefined one (m0/σ0 = {ratio:.3f}, "
+                   f"{100 * (1 - alpha):g} % interval [{low:.3f}, {high:.3f}], r = {redundancy})")
+    elif ratio < low:
+        verdict = (f"computed σ0 is significantly smaller than predefined (m0/σ0 = {ratio:.3f} < {low:.3f}, "
+                   f"r = {redundancy}): the stated σ are too pessimistic, and a posteriori σ rest on that estimate")
+    else:
+        verdict = (f"computed σ0 is significantly larger than predefined (m0/σ0 = {ratio:.3f} > {high:.3f}, "
+                   f"r = {redundancy}): the stated σ are too optimistic, or there are blunders or a wrong model")
+    return VarianceFactorTest(float(t), int(redundancy), p, low, high, bool(ok), verdict)

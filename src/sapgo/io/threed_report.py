@@ -11,6 +11,7 @@ import numpy as np
 
 from .. import __version__
 from ..geometry import format_dms, rad_to_arcsec
+from ..statistics import variance_factor_test
 from ..threed import PARAMETERS, ThreedResult
 from .threed_project import ThreedProject
 
@@ -79,11 +80,15 @@ def threed_summary(project: ThreedProject, result: ThreedResult) -> dict[str, An
     pass_std = np.array([[p["sX"], p["sY"], p["sZ"]] for p in pts if p["role"] == "pass"]).reshape(-1, 3)
     pass_eq = np.array([[p["sX_eq410"], p["sY_eq410"], p["sZ_eq410"]]
                         for p in pts if p["role"] == "pass"]).reshape(-1, 3)
+    vt = variance_factor_test(lsq.sigma0, lsq.sigma0_apriori, lsq.redundancy)
     return {
         "sapgo_version": __version__, "command": "threed", "project": str(project.path), "title": project.title,
         "units": dict(project.units), "scale": result.scale,
         "status": lsq.status, "message": lsq.message, "converged": lsq.converged,
         "sigma0_predefined": lsq.sigma0_apriori / fm, "sigma0_computed": lsq.sigma0 / fm,
+        "sigma0_test": None if vt is None else {
+            "statistic": vt.statistic, "dof": vt.dof, "p_value": vt.p_value, "ratio_low": vt.low,
+            "ratio_high": vt.high, "consistent": vt.consistent, "verdict": vt.verdict},
         "redundancy": lsq.redundancy, "n_observations": lsq.n_observations, "n_unknowns": lsq.n_unknowns,
         "control_points_used": len(result.control_ids),
         "validity": {"reliable": bool(not flagged.any()) and lsq.converged,
@@ -113,6 +118,9 @@ def threed_text_report(summary: dict[str, Any], corrections: bool = False) -> st
     w(f"units: model {mu}, ground {gu}; standard errors {summary['scale']} "
       f"({'scaled by the computed σ0' if summary['scale'] == 'a posteriori' else 'from the stated σ alone'})\n\n")
     w(("VALIDITY: " if summary["validity"]["reliable"] else "WARNING: ") + summary["validity"]["summary"] + "\n")
+    test = summary["sigma0_test"]
+    if test is not None:
+        w(("σ0 TEST: " if test["consistent"] else "WARNING: ") + test["verdict"] + "\n")
     for note in summary["warnings"]:
         w(f"WARNING: {note}\n")
     w("\nITERATIONS\n")
@@ -205,5 +213,14 @@ def threed_csv_tables(summary: dict[str, Any]) -> dict[str, str]:
     return tables
 
 
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"{type(obj).__name__} is not JSON serializable")
+
+
 def to_json(summary: dict[str, Any]) -> str:
-    return json.dumps(summary, indent=2, ensure_ascii=False) + "\n"
+    """JSON text of a summary; NumPy scalars and arrays become plain numbers and lists."""
+    return json.dumps(summary, indent=2, ensure_ascii=False, default=_plain) + "\n"
