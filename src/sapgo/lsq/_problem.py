@@ -171,14 +171,26 @@ class Problem:
         self.sigma0 = float(sigma0)
         self.parameter_sets: dict[str, ParameterSet] = {}
         self.groups: list[ObservationGroup] = []
+        #: Name of the parameter set eliminated by Schur reduction, if any.
+        self.eliminated: str | None = None
 
     # -- building -----------------------------------------------------------
     def add_parameters(self, name: str, values: np.ndarray, *, ids: Sequence[str] | None = None,
                        components: Sequence[str] | None = None,
-                       fixed: np.ndarray | bool = False) -> ParameterSet:
-        """Add a set of parameter blocks; ``values`` has shape (n_blocks, size)."""
+                       fixed: np.ndarray | bool = False, eliminate: bool = False) -> ParameterSet:
+        """Add a set of parameter blocks; ``values`` has shape (n_blocks, size).
+
+        ``eliminate=True`` marks a point-like set (many small blocks, each
+        observation member touching at most one of them): its blocks are
+        eliminated from the normal equations by Brown's reduction, so the cost
+        grows linearly with the number of blocks. At most one set per problem.
+        """
         if name in self.parameter_sets:
             raise ValueError(f"parameter set '{name}' already exists")
+        if eliminate:
+            if self.eliminated is not None:
+                raise ValueError(f"set '{self.eliminated}' is already eliminated; only one set can be")
+            self.eliminated = name
         values = np.atleast_2d(np.array(values, dtype=float))
         n, k = values.shape
         ids = [str(i) for i in (ids if ids is not None else range(n))]

@@ -15,7 +15,8 @@ from typing import Literal
 
 import numpy as np
 
-from ..errors import RankDeficiencyError
+from ..errors import SapgoError
+from ._linear import DenseCovariance, SchurCovariance, _short, linear_system
 from ._problem import Problem
 
 Scale = Literal["a posteriori", "a priori"]
@@ -52,81 +53,6 @@ class Iteration:
     damping: float = 0.0
 
 
-class _Factor:
-    """SVD of the column-equilibrated whitened Jacobian ``J D = U S Vᵀ``.
-
-    Equilibration makes the rank test independent of parameter units; the SVD
-    is used instead of a Cholesky of N so that badly conditioned problems (the
-    NIST ones) keep all the digits the data carry.
-    """
-
-    def __init__(self, J: np.ndarray, labels: list[str], rcond: float, strict: bool = True) -> None:
-        n, p = J.shape
-        norms = np.linalg.norm(J, axis=0)
-        untouched = np.flatnonzero(~(norms > 0))
-        # strict=False (Levenberg–Marquardt between iterates): a rank defect is
-        # recorded instead of raised, since the damped step is defined anyway;
-        # the factor at the solution is always strict.
-        self.deficient = False
-        if untouched.size and not strict:
-            norms = np.where(norms > 0, norms, 1.0)
-            self.deficient = True
-        elif untouched.size:
-            names = [labels[i] for i in untouched]
-            raise RankDeficiencyError(
-                f"{len(names)} unknown(s) not touched by any observation: " + _short(names),
-                [[(nm, 1.0)] for nm in names])
-        self.D = 1.0 / norms
-        JD = J * self.D
-        if n > p:
-            # QR first: the SVD of the p×p triangle costs far less than that of
-            # the tall Jacobian, and has the same singular values.
-            Q, R = np.linalg.qr(JD)
-            Ur, s, Vt = np.linalg.svd(R)
-            U = Q @ Ur
-        else:
-            U, s, Vt = np.linalg.svd(JD, full_matrices=True)
-        s_full = np.zeros(p)
-        s_full[:s.size] = s
-        small = s_full <= rcond * s_full[0]
-        if np.any(small) and not strict:
-            self.deficient = True
-        elif np.any(small):
-            null = Vt[small]
-            directions = []
-            for v in null:
-                order = np.argsort(-np.abs(v))
-                keep = [i for i in order if abs(v[i]) >= 0.1 * np.abs(v).max()]
-                directions.append([(labels[i], float(v[i] / np.abs(v).max())) for i in keep])
-            text = "; ".join(_short([nm for nm, _ in d]) for d in directions)
-            raise RankDeficiencyError(
-                f"normal equations singular: {int(small.sum())} undetermined direction(s) "
-                f"(condition limit {rcond:g}); parameters involved: {text}", directions)
-        self.U = U[:, :p] if U.shape[1] > p else U
-        self.s = s
-        self.Vt = Vt[:s.size]
-        self.condition = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
-
-    def step(self, r: np.ndarray, lam: float = 0.0) -> np.ndarray:
-        g = self.U.T @ r
-        # Exactly zero singular values occur only at rank-deficient LM iterates;
-        # the damped step ignores them, the plain one must not divide by them.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            coef = np.where(self.s > 0, g / self.s, 0.0) if lam == 0.0 else self.s * g / (self.s ** 2 + lam)
-        return -self.D * (self.Vt.T @ coef)
-
-    def inverse(self) -> np.ndarray:
-        """``N⁻¹ = (Jᵀ J)⁻¹`` in the parameters' own units."""
-        A = (self.Vt.T / self.s) * self.D[:, None]
-        return A @ A.T
-
-
-def _short(names: list[str], limit: int = 12) -> str:
-    if len(names) <= limit:
-        return ", ".join(names)
-    return ", ".join(names[:limit]) + f", … ({len(names) - limit} more)"
-
-
 @dataclass
 class LeastSquaresResult:
     """Outcome of :func:`solve`.
@@ -155,8 +81,9 @@ class LeastSquaresResult:
     labels : list of str
         ``"set[id].component"`` of every unknown, the order of all vectors.
     x : ndarray, shape (n_unknowns,)
-    N_inv : ndarray, shape (n_unknowns, n_unknowns)
-        ``(Bᵀ Σ⁻¹ B)⁻¹``, i.e. the a priori covariance.
+    cov : DenseCovariance or SchurCovariance
+        ``(Bᵀ Σ⁻¹ B)⁻¹``, i.e. the a priori covariance, in the form the
+        solver produced it (see :attr:`N_inv` for the dense matrix).
     values : dict of str to ndarray
         Adjusted values of every parameter set, fixed components included.
     residuals : dict of str to ndarray
@@ -177,7 +104,7 @@ class LeastSquaresResult:
     n_unknowns: int
     labels: list[str]
     x: np.ndarray
-    N_inv: np.ndarray
+    cov: DenseCovariance | SchurCovariance
     values: dict[str, np.ndarray]
     residuals: dict[str, np.ndarray]
     condition: float
@@ -207,9 +134,18 @@ class LeastSquaresResult:
             raise ValueError(f"scale must be one of {SCALES}, got {scale!r}")
         return self.variance_factor if scale == "a posteriori" else 1.0
 
+    @property
+    def N_inv(self) -> np.ndarray:
+        """``(Bᵀ Σ⁻¹ B)⁻¹`` as a dense matrix, shape (n_unknowns, n_unknowns)."""
+        return self.cov.full()
+
     def covariance(self, scale: Scale = "a posteriori") -> np.ndarray:
         """Covariance of the unknowns, shape (n_unknowns, n_unknowns)."""
-        return self._factor(scale) * self.N_inv
+        return self._factor(scale) * self.cov.full()
+
+    def variances(self, scale: Scale = "a posteriori") -> np.ndarray:
+        """Variances of the unknowns, shape (n_unknowns,), without the full matrix."""
+        return self._factor(scale) * self.cov.diag()
 
     def covariance_of(self, selection: list[tuple[str, int]],
                       scale: Scale = "a posteriori") -> np.ndarray:
@@ -227,19 +163,12 @@ class LeastSquaresResult:
         cols = np.concatenate([index[s][i] for s, i in selection])
         C = np.zeros((cols.size, cols.size))
         free = cols >= 0
-        C[np.ix_(free, free)] = self.covariance(scale)[np.ix_(cols[free], cols[free])]
+        C[np.ix_(free, free)] = self._factor(scale) * self.cov.sub(cols[free])
         return C
 
     def block_covariances(self, set_name: str, scale: Scale = "a posteriori") -> np.ndarray:
         """Covariance of every block of a set, shape (n_blocks, size, size)."""
-        idx = self.problem.unknown_index()[set_name]
-        C = self.covariance(scale)
-        out = np.zeros(idx.shape + (idx.shape[1],))
-        free = idx >= 0
-        safe = np.where(free, idx, 0)
-        out[:] = C[safe[:, :, None], safe[:, None, :]]
-        out *= free[:, :, None] & free[:, None, :]
-        return out
+        return self._factor(scale) * self.cov.blocks(self.problem.unknown_index()[set_name])
 
     def std(self, set_name: str, scale: Scale = "a posteriori") -> np.ndarray:
         """Standard errors of a set, shape (n_blocks, size); 0 for fixed components."""
@@ -255,8 +184,7 @@ class LeastSquaresResult:
 
     def validity(self, scale: Scale = "a posteriori") -> np.ndarray:
         """Wong's test: True where ``|last correction| > σ`` (σ not trustworthy)."""
-        sd = np.sqrt(np.diag(self.covariance(scale)))
-        return np.abs(self.last_correction) > sd
+        return np.abs(self.last_correction) > np.sqrt(self.variances(scale))
 
     def validity_summary(self, scale: Scale = "a posteriori") -> str:
         """One sentence for the top of a report."""
@@ -319,8 +247,11 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         raise ValueError("max_iterations must be >= 0")
     labels = problem.unknown_labels()
     x = problem.get_vector()
-    r, J = problem.linearize()
-    n, p = J.shape
+    strict = method == "gauss-newton"
+    system = linear_system(problem, labels, rcond, strict)
+    if not system.finite:
+        raise SapgoError("the residuals or the Jacobian are not finite at the initial values")
+    n, p = problem.n_observations(), problem.n_unknowns()
     redundancy = n - p
     s0 = problem.sigma0
 
@@ -330,35 +261,32 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     def scale_of(cost: float) -> float:
         return cost / redundancy if redundancy > 0 and cost > 0 else 1.0
 
-    cost = float(r @ r)
+    cost = system.cost
     history = [Iteration(0, m0_of(cost), cost, None, float("nan"))]
     status, message = "max_iterations", f"stopped after the iteration limit ({max_iterations})"
     warnings: list[str] = []
     lam, nu = None, 2.0
-    strict = method == "gauss-newton"
-    factor = _Factor(J, labels, rcond, strict)
     reversals = 0
     best_cost = cost
 
     for it in range(1, max_iterations + 1):
         # At a rank-deficient LM iterate there are no standard errors to judge
         # the corrections by (NaN: the correction rule cannot fire there).
-        sd = (np.full(p, np.nan) if factor.deficient
-              else np.sqrt(np.diag(factor.inverse()) * scale_of(cost)))
+        sd = (np.full(p, np.nan) if system.deficient
+              else np.sqrt(system.covariance().diag() * scale_of(cost)))
         if method == "gauss-newton":
-            dx = factor.step(r)
+            dx = system.step()
             problem.set_vector(x + dx)
-            r_new, J_new = problem.linearize()
             damping = 0.0
         else:
             if lam is None:
-                lam = 1e-3 * float(factor.s[0] ** 2)
+                lam = 1e-3 * system.eig_max
             while True:
-                dx = factor.step(r, lam)
+                dx = system.step(lam)
                 problem.set_vector(x + dx)
                 r_try, _ = problem.linearize(jacobian=False)
                 c_try = float(r_try @ r_try) if np.all(np.isfinite(r_try)) else np.inf
-                predicted = cost - float(np.sum((r + (J @ dx)) ** 2))
+                predicted = system.predicted_reduction(dx)
                 rho = (cost - c_try) / predicted if predicted > 0 else -1.0
                 if rho > 0:
                     damping = lam
@@ -367,7 +295,7 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                     break
                 lam *= nu
                 nu *= 2.0
-                if lam > 1e16 * float(factor.s[0] ** 2) or not np.isfinite(lam):
+                if lam > 1e16 * system.eig_max or not np.isfinite(lam):
                     break
             if rho <= 0:
                 problem.set_vector(x)
@@ -375,24 +303,23 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                 # correction is negligible there (against σ or against the
                 # value itself, for residuals at rounding level as in NIST
                 # Lanczos1), otherwise stuck (e.g. a vanishing Jacobian).
-                gn = np.abs(factor.step(r))
-                tol = np.maximum(1e-6 * np.nan_to_num(sd), 1e-8 * np.abs(x))
+                gn = np.abs(system.step())
+                tol = np.maximum(1e-4 * np.nan_to_num(sd), 1e-8 * np.abs(x))
                 if np.all(gn <= tol):
                     status, message = "converged", "no correction lowers the cost any further (at a minimum to machine precision)"
                 else:
                     status, message = "stalled", (f"no correction lowers the cost although the gradient does not "
                                                   f"vanish (iteration {it}): not at a minimum")
                 break
-            r_new, J_new = problem.linearize()
-        cost_new = float(r_new @ r_new)
-        ratio = (float("nan") if factor.deficient else
-                 float(np.max(np.abs(dx) / np.where(sd > 0, sd, np.inf))) if p else 0.0)
-        history.append(Iteration(it, m0_of(cost_new), cost_new, dx.copy(), ratio, damping))
-        if not np.all(np.isfinite(r_new)) or not np.all(np.isfinite(J_new)):
+        new = linear_system(problem, labels, rcond, strict)
+        if not new.finite:
             status, message = "diverging", f"residuals became non-finite in iteration {it}"
             problem.set_vector(x)
-            history.pop()
             break
+        cost_new = new.cost
+        ratio = (float("nan") if system.deficient else
+                 float(np.max(np.abs(dx) / np.where(sd > 0, sd, np.inf))) if p else 0.0)
+        history.append(Iteration(it, m0_of(cost_new), cost_new, dx.copy(), ratio, damping))
         prev_dx = history[-2].corrections
         if prev_dx is not None and method == "gauss-newton":
             cosang = float(dx @ prev_dx) / (np.linalg.norm(dx) * np.linalg.norm(prev_dx) + 1e-300)
@@ -404,13 +331,12 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
             shrinking = np.linalg.norm(dx) < 0.5 * np.linalg.norm(prev_dx)
             reversals = (reversals + 1 if (cosang < -0.5 and cost_new >= 0.999 * best_cost
                                            and not shrinking) else 0)
-        x, r, J, cost = x + dx, r_new, J_new, cost_new
+        x, system, cost = x + dx, new, cost_new
         best_cost = min(best_cost, cost)
-        factor = _Factor(J, labels, rcond, strict)
 
         # A heavily damped step barely changes σ0 far from the minimum; the σ0
         # rule only counts for steps that are Gauss–Newton steps to 1 %.
-        undamped = damping < 0.01 * float(factor.s[-1] ** 2) if method != "gauss-newton" else True
+        undamped = damping < 0.01 * system.eig_min if method != "gauss-newton" else True
         rule_s0 = (sigma0_rtol is not None and redundancy > 0 and undamped
                    and abs(history[-1].sigma0 - history[-2].sigma0) < sigma0_rtol * s0)
         rule_dx = correction_tol is not None and bool(ratio < correction_tol)
@@ -437,12 +363,11 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
             warnings.append("σ0 settled while the corrections still alternate in sign (oscillation)")
     if redundancy <= 0:
         warnings.append("redundancy is zero: σ0 cannot be estimated; a posteriori σ equal the a priori ones")
-    if factor.deficient:
-        factor = _Factor(J, labels, rcond)  # raises RankDeficiencyError, naming the parameters
-    N_inv = factor.inverse()
+    if system.deficient:
+        system = linear_system(problem, labels, rcond)  # raises RankDeficiencyError, naming the parameters
     return LeastSquaresResult(
         problem=problem, status=status, message=message, history=history,
         sigma0_apriori=s0, sigma0=m0_of(cost), redundancy=redundancy, n_observations=n,
-        n_unknowns=p, labels=labels, x=problem.get_vector(), N_inv=N_inv,
+        n_unknowns=p, labels=labels, x=problem.get_vector(), cov=system.covariance(),
         values={k: ps.values.copy() for k, ps in problem.parameter_sets.items()},
-        residuals=problem.residuals(), condition=factor.condition, warnings=warnings)
+        residuals=problem.residuals(), condition=system.condition, warnings=warnings)

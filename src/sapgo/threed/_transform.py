@@ -264,8 +264,10 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
     problem = Problem(sigma0=sigma0)
     problem.add_parameters("transformation", p0[None, :], ids=["T"], components=PARAMETERS,
                            fixed=np.array([[s.mode == "fixed" for s in spec]]))
+    # The control points are eliminated point by point (Brown's reduction):
+    # the cost stays linear in their number.
     problem.add_parameters("ground", ground.copy(), ids=ids, components=("X", "Y", "Z"),
-                           fixed=ground_cov is None)
+                           fixed=ground_cov is None, eliminate=True)
     problem.add_observations(ObservationGroup(
         name="model coordinates", observed=model, covariance=model_cov,
         uses=[("transformation", np.zeros(n, dtype=np.intp)), ("ground", np.arange(n))],

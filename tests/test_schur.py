@@ -1,0 +1,110 @@
+"""Brown's reduced normal equations (Schur elimination of a point-like set)
+against the dense solution of the same problem."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sapgo.errors import RankDeficiencyError
+from sapgo.lsq import ObservationGroup, Problem, solve
+from sapgo.threed import transformation_model
+
+
+def threed_like(eliminate: bool, rng_seed: int = 0, fixed_ground: bool = False, weighted_scale: bool = False):
+    """Model coordinates of n points by Eq. (4.1), ground weighted, some fixed."""
+    rng = np.random.default_rng(rng_seed)
+    n = 12
+    ground = rng.uniform(-2000, 2000, (n, 3))
+    truth = np.array([10.0, -20.0, 5.0, 0.2, -0.1, 1.1, 0.5])
+    model, _ = transformation_model(np.tile(truth, (n, 1)), ground)
+    model += rng.normal(0, 0.01, model.shape)
+    X = ground + rng.normal(0, 1.0, ground.shape)
+    A = rng.normal(size=(n, 3, 3)) * 0.3 + np.eye(3)
+    mcov = 1e-4 * A @ np.swapaxes(A, 1, 2)
+    p = Problem(sigma0=0.01)
+    p.add_parameters("t", (truth + [1, -1, 2, 0.01, -0.01, 0.02, 0.001])[None], components=tuple("abcdefg"))
+    fixed = np.zeros((n, 3), bool)
+    if fixed_ground:
+        fixed[0] = True
+        fixed[3, 2] = True
+    p.add_parameters("g", X.copy(), fixed=fixed, eliminate=eliminate)
+    p.add_observations(ObservationGroup("model", model, mcov, [("t", np.zeros(n, int)), ("g", np.arange(n))],
+                                        transformation_model, [str(i) for i in range(n)], ("x", "y", "z")))
+    p.add_prior("g", np.arange(n), X, np.broadcast_to(np.eye(3), (n, 3, 3)), name="ground")
+    if weighted_scale:
+        p.add_prior("t", [0], [[0.5]], [[[1e-6]]], components=[6], name="scale prior")
+    return p
+
+
+@pytest.mark.parametrize("method", ["gauss-newton", "levenberg-marquardt"])
+@pytest.mark.parametrize("variant", [{}, {"fixed_ground": True}, {"weighted_scale": True, "fixed_ground": True}])
+def test_schur_equals_dense(method, variant):
+    kw = dict(method=method, sigma0_rtol=None, correction_tol=1e-10, max_iterations=100)
+    dense = solve(threed_like(False, **variant), **kw)
+    schur = solve(threed_like(True, **variant), **kw)
+    assert dense.converged and schur.converged
+    assert schur.labels == dense.labels
+    Cd, Cs = dense.covariance(), schur.covariance()
+    if method == "gauss-newton":
+        np.testing.assert_allclose(schur.x, dense.x, rtol=1e-9, atol=1e-9)
+    else:
+        # Damped paths differ and stop where the cost no longer resolves a
+        # step: the two minima agree far inside σ.
+        assert np.all(np.abs(schur.x - dense.x) <= 1e-4 * np.sqrt(np.diag(Cd)))
+        dense = solve(threed_like(False, **variant), method="gauss-newton", sigma0_rtol=None,
+                      correction_tol=1e-10, max_iterations=100)
+        schur = solve(threed_like(True, **variant), method="gauss-newton", sigma0_rtol=None,
+                      correction_tol=1e-10, max_iterations=100)
+        Cd, Cs = dense.covariance(), schur.covariance()
+    np.testing.assert_allclose(Cs, Cd, rtol=1e-9, atol=1e-9 * np.abs(Cd).max())
+    np.testing.assert_allclose(schur.std("g"), dense.std("g"), rtol=1e-9, atol=0)
+    np.testing.assert_allclose(schur.block_covariances("g"), dense.block_covariances("g"),
+                               rtol=1e-9, atol=1e-12 * np.abs(Cd).max())
+    np.testing.assert_allclose(schur.variances(), np.diag(Cd), rtol=1e-9)
+    sel = [("t", 0), ("g", 3), ("g", 7)]
+    np.testing.assert_allclose(schur.covariance_of(sel), dense.covariance_of(sel), rtol=1e-9,
+                               atol=1e-12 * np.abs(Cd).max())
+    if method == "gauss-newton":
+        # Undamped steps are the same steps; Levenberg–Marquardt's damping is
+        # scaled by each system's own largest eigenvalue, so its path differs.
+        np.testing.assert_allclose([h.sigma0 for h in schur.history], [h.sigma0 for h in dense.history], rtol=1e-9)
+        assert np.array_equal(schur.validity(), dense.validity())
+
+
+def test_schur_names_an_undetermined_point_and_a_datum_defect():
+    p = threed_like(True)
+    p.add_parameters("h", np.zeros((2, 3)), ids=["u", "v"], components=("X", "Y", "Z"))
+    with pytest.raises(RankDeficiencyError, match=r"h\[u\]\.X"):
+        solve(p)
+    # Without the ground prior the seven transformation parameters are free
+    # to move with the points: the error names both.
+    q = threed_like(True)
+    q.groups = [g for g in q.groups if g.name != "ground"]
+    with pytest.raises(RankDeficiencyError) as err:
+        solve(q)
+    named = {nm for d in err.value.null_space for nm, _ in d}
+    assert any(nm.startswith("t[") for nm in named) and any(nm.startswith("g[") for nm in named)
+    assert len(err.value.null_space) == 7
+
+
+def test_group_touching_two_eliminated_blocks_is_refused():
+    p = Problem()
+    p.add_parameters("pts", np.zeros((3, 2)), eliminate=True)
+    p.add_parameters("c", np.zeros((1, 1)))
+
+    def dist(a, b, c):
+        d = a - b
+        L = np.linalg.norm(d, axis=1, keepdims=True)
+        return L, [(d / L)[:, None, :], (-d / L)[:, None, :], np.zeros((len(a), 1, 1))]
+    p.add_observations(ObservationGroup("d", np.ones((1, 1)), np.ones((1, 1, 1)),
+                                        [("pts", [0]), ("pts", [1]), ("c", [0])], dist, ["01"], ("d",)))
+    with pytest.raises(ValueError, match="two blocks"):
+        solve(p)
+
+
+def test_only_one_set_can_be_eliminated():
+    p = Problem()
+    p.add_parameters("a", np.zeros((2, 3)), eliminate=True)
+    with pytest.raises(ValueError, match="only one"):
+        p.add_parameters("b", np.zeros((2, 3)), eliminate=True)
