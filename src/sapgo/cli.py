@@ -4,7 +4,7 @@ Every command has a Python twin:
 
 ==========================  ===================================================
 ``sapgo threed``            :func:`sapgo.io.threed_project.run_threed_project`
-``sapgo threed-simulate``   :func:`sapgo.threed.simulate`
+``sapgo threed-simulate``   :func:`sapgo.io.threed_simulation_project.run_threed_simulation`
 ``sapgo surface``           :func:`sapgo.threed.surface_orientation`
 ==========================  ===================================================
 

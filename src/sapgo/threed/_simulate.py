@@ -9,7 +9,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..statistics import Coverage, coverage
-from ._transform import PARAMETERS, ParameterSpec, _as_cov, threed
+from ._transform import PARAMETERS, ParameterSpec, _as_cov, threed, transformation_model
 
 
 @dataclass
@@ -104,7 +104,6 @@ def simulate(ground: np.ndarray, *, ground_cov: np.ndarray | None, model_cov: np
     truth = np.concatenate([T, np.asarray(rotation, dtype=float), [float(scale)]])
     specs = dict(parameters or {})
     s0 = float(np.sqrt(mcov[0, 0, 0])) if sigma0 is None else float(sigma0)
-    from ._transform import transformation_model
     x_true, _ = transformation_model(np.broadcast_to(truth, (n, 7)), ground)
     Lm = np.linalg.cholesky(mcov)
     Lg = None if gcov is None else np.linalg.cholesky(gcov)
