@@ -18,7 +18,8 @@ class Coverage:
     observed : float
         Fraction of ``|error| ≤ k σ``.
     expected : float
-        ``2 Φ(k) − 1`` (0.683, 0.954, 0.997 for k = 1, 2, 3).
+        ``2 Φ(k) − 1`` (0.683, 0.954, 0.997 for k = 1, 2, 3), or from
+        Student's t for a posteriori σ.
     low, high : float
         Two-sided binomial (Clopper–Pearson) interval of the observed fraction
         at ``confidence``, from ``count`` samples.
@@ -37,7 +38,7 @@ class Coverage:
 
 
 def coverage(errors: np.ndarray, sigma: np.ndarray, ks=(1.0, 2.0, 3.0),
-             confidence: float = 0.99) -> list[Coverage]:
+             confidence: float = 0.99, dof: int | None = None) -> list[Coverage]:
     """Coverage of true errors by their standard errors.
 
     Parameters
@@ -48,6 +49,10 @@ def coverage(errors: np.ndarray, sigma: np.ndarray, ks=(1.0, 2.0, 3.0),
     ks : sequence of float
     confidence : float
         Of the Clopper–Pearson interval.
+    dof : int, optional
+        For a posteriori σ (scaled by a σ0 estimated with ``dof`` degrees of
+        freedom) error/σ follows Student's t, not the normal law: the
+        expected fractions are ``2 T_dof(k) − 1`` (0.66 for k = 1, dof = 11).
     """
     e = np.asarray(errors, dtype=float).ravel()
     s = np.asarray(sigma, dtype=float).ravel()
@@ -60,7 +65,7 @@ def coverage(errors: np.ndarray, sigma: np.ndarray, ks=(1.0, 2.0, 3.0),
         hits = int(np.sum(z <= k))
         lo = stats.beta.ppf(alpha / 2, hits, n - hits + 1) if hits > 0 else 0.0
         hi = stats.beta.ppf(1 - alpha / 2, hits + 1, n - hits) if hits < n else 1.0
-        expected = float(2 * stats.norm.cdf(k) - 1)
+        expected = float(2 * (stats.norm.cdf(k) if dof is None else stats.t.cdf(k, dof)) - 1)
         out.append(Coverage(float(k), hits / n if n else float("nan"), expected, float(lo), float(hi), n,
                             bool(lo <= expected <= hi)))
     return out

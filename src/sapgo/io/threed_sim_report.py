@@ -50,7 +50,7 @@ def simulation_summary(project: ThreedSimulationSetup, sim: ThreedSimulation) ->
                        "last_correction": (sim.last_corrections[:shown, k] * f).tolist()}
     return {"sapgo_version": __version__, "command": "threed-simulate", "project": str(project.path),
             "title": project.title, "units": dict(project.units), "cases": sim.cases, "seed": sim.seed,
-            "control_points": len(project.control_ids), "status_counts": statuses,
+            "control_points": len(project.control_ids), "redundancy": sim.redundancy, "status_counts": statuses,
             "sigma0_predefined": sim.sigma0_apriori / project.model_factor,
             "sigma0_mean": float(np.mean(sim.sigma0)) / project.model_factor, "parameters": rows,
             "first_cases": first}
@@ -65,8 +65,10 @@ def simulation_text_report(summary: dict[str, Any]) -> str:
       f"iteration status: " + ", ".join(f"{k} {v}" for k, v in summary["status_counts"].items()) + "\n")
     w(f"mean computed σ0 {summary['sigma0_mean']:.4f} (predefined {summary['sigma0_predefined']:.4f}) "
       f"{summary['units']['model']}\n\n")
+    exp = next((p["coverage"] for p in summary["parameters"].values() if "coverage" in p), None)
+    exp_text = "" if exp is None else " / ".join(f"{100 * c['expected']:.1f}" for c in exp)
     w(f"  {'parameter':<8} {'unit':<7} {'expected RMS':>13} {'(a post.)':>11} {'true RMS':>11} {'max |last Δ|':>13}"
-      f"   within 1σ / 2σ / 3σ (expected 68.3 / 95.4 / 99.7 %)\n")
+      f"   within 1σ / 2σ / 3σ (expected {exp_text} %)\n")
     for name, p in summary["parameters"].items():
         cov = p.get("coverage")
         ctext = "fixed" if cov is None else " / ".join(
@@ -74,8 +76,9 @@ def simulation_text_report(summary: dict[str, Any]) -> str:
         w(f"  {name:<8} {p['unit']:<7} {p['expected_rms_apriori']:13.4g} {p['expected_rms_aposteriori']:11.4g} "
           f"{p['true_rms']:11.4g} {p['max_abs_last_correction']:13.3g}   {ctext}\n")
     w("\n  expected RMS: σ predicted from the stated σ (a priori); (a post.): scaled by each case's computed σ0.\n"
-      "  coverage uses the a posteriori σ, as THREED printed it; * marks a fraction whose 99 % binomial\n"
-      "  interval excludes the normal expectation.\n")
+      f"  coverage uses the a posteriori σ, as THREED printed it, against Student's t with the redundancy\n"
+      f"  ({summary['redundancy']}) as degrees of freedom; * marks a fraction whose 99 % binomial interval\n"
+      f"  excludes that expectation.\n")
     first = summary["first_cases"]
     shown = len(next(iter(first.values()))["sigma"])
     w(f"\nTRUE ERRORS AGAINST σ IN THE FIRST {shown} CASES (cf. Wong 1975, Table 1)\n")

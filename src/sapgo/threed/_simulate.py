@@ -41,6 +41,7 @@ class ThreedSimulation:
     status: list[str]
     seed: int
     sigma0_apriori: float
+    redundancy: int
 
     @property
     def cases(self) -> int:
@@ -56,9 +57,14 @@ class ThreedSimulation:
         return np.sqrt(np.mean(self.true_errors ** 2, axis=0))
 
     def coverage(self, scale: str = "a posteriori", confidence: float = 0.99) -> dict[str, list[Coverage]]:
-        """Per free parameter, the coverage of true errors by σ."""
+        """Per free parameter, the coverage of true errors by σ.
+
+        A posteriori σ are judged against Student's t with the redundancy as
+        degrees of freedom, a priori σ against the normal law.
+        """
         s = self.std_apriori if scale == "a priori" else self.std
-        return {p: coverage(self.true_errors[:, k], s[:, k], confidence=confidence)
+        dof = None if scale == "a priori" else self.redundancy
+        return {p: coverage(self.true_errors[:, k], s[:, k], confidence=confidence, dof=dof)
                 for k, p in enumerate(PARAMETERS) if np.any(s[:, k] > 0)}
 
 
@@ -108,7 +114,7 @@ def simulate(ground: np.ndarray, *, ground_cov: np.ndarray | None, model_cov: np
     Lm = np.linalg.cholesky(mcov)
     Lg = None if gcov is None else np.linalg.cholesky(gcov)
     out = {k: np.zeros((cases, 7)) for k in ("est", "std", "std0", "err", "last")}
-    sig0, status = np.zeros(cases), []
+    sig0, status, redundancy = np.zeros(cases), [], 0
     for c in range(cases):
         rng = np.random.default_rng([seed, c])
         x_obs = x_true + np.einsum("nij,nj->ni", Lm, rng.standard_normal((n, 3)))
@@ -132,5 +138,6 @@ def simulate(ground: np.ndarray, *, ground_cov: np.ndarray | None, model_cov: np
         out["err"][c], out["last"][c] = r.parameters - truth, last
         sig0[c] = r.sigma0
         status.append(r.lsq.status)
+        redundancy = r.lsq.redundancy
     return ThreedSimulation(truth, out["est"], out["std"], out["std0"], out["err"], out["last"],
-                            sig0, status, seed, s0)
+                            sig0, status, seed, s0, redundancy)
