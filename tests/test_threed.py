@@ -109,7 +109,7 @@ def test_eq_4_10_is_the_printed_formula(apollo_18_23):
     o, p, k, lam = r.parameters[3:7]
     m = eq41_elements(o, p, k)
     sd = r.parameters_std
-    s_x = np.sqrt(r.lsq.variance_factor) * np.sqrt(np.diagonal(project.model_points_cov, axis1=1, axis2=2))
+    s_x = np.sqrt(np.diagonal(project.model_points_cov, axis1=1, axis2=2))  # stated model σ, as printed
     s, c = np.sin, np.cos
     for j, (x, y, z) in enumerate(project.model_points):
         sxj, syj, szj = s_x[j]
@@ -240,3 +240,61 @@ def test_variance_factor_test_rejects_at_its_level():
     too_small = [not variance_factor_test(2 * s, sim.sigma0_apriori, r).consistent for s in sim.sigma0]
     assert np.mean(too_small) > 0.95
     assert variance_factor_test(1.0, 1.0, 0) is None
+
+
+@pytest.mark.parametrize("attitude", ["level", "wall"])
+def test_surface_tilt_sigma_matches_monte_carlo_for_any_attitude(attitude):
+    """σ of the normal's direction against the scatter of the best-fitting
+    plane's normal through perturbed points (4000 draws: ±1.1 % per σ)."""
+    g = np.array([[x, y, 0.0] for x in np.linspace(-2e3, 2e3, 5) for y in np.linspace(-1e3, 1e3, 3)])
+    C = np.broadcast_to(np.diag([4.0, 9.0, 25.0]), (15, 3, 3))
+    if attitude == "wall":
+        R = np.array([[0.0, 0, 1], [0, 1, 0], [1, 0, 0]])
+        g, C = g @ R.T, R @ C @ R.T
+    res = surface_orientation(g, C)
+    rng = np.random.default_rng(8)
+    L = np.linalg.cholesky(C[0])
+
+    def normal(P):
+        return np.linalg.svd(P - P.mean(axis=0))[2][2]
+    n0 = normal(g)
+    d = []
+    for _ in range(4000):
+        n = normal(g + rng.standard_normal(g.shape) @ L.T)
+        d.append(n * np.sign(n @ n0) - n0)
+    mc = np.sqrt(np.linalg.eigvalsh(np.cov(np.array(d).T)).max())
+    assert mc == pytest.approx(res.tilt_std_max, rel=0.045)
+
+
+def test_weak_control_falls_back_to_the_dense_solver(apollo_18_23):
+    """With ground σ of 10⁷ m the reduced system loses the digits to see full
+    rank; the dense Jacobian decides, and both give the same σ."""
+    project, _ = apollo_18_23
+    kw = dict(model_cov=project.model_control_cov, ground_cov=np.full(3, 1e7), sigma0=project.sigma0)
+    r = threed(project.model_control, project.ground_control, **kw)
+    assert r.lsq.converged
+    assert r.parameters_std[5] / ARCSEC == pytest.approx(118.9, abs=0.1)
+
+
+def test_simulation_wraps_angle_errors_and_threads_solver_options():
+    g = np.array([[x, y, 0.0] for x in np.linspace(0, 1e4, 3) for y in np.linspace(0, 1e4, 3)])
+    kw = dict(ground_cov=np.full(3, 1.0), model_cov=np.full(3, 1e-3), scale=1e-3, cases=20, seed=2)
+    sim = simulate(g, rotation=np.radians([10.0, 20.0, 200.0]), **kw)
+    assert np.all(np.abs(sim.true_errors[:, 3:6]) < 5 * sim.std[:, 3:6])
+    capped = simulate(g, rotation=np.radians([10.0, 20.0, 200.0]), max_iterations=1, **kw)
+    assert set(capped.status) == {"max_iterations"}
+    assert np.all(np.isnan(capped.true_rms()))  # no converged case to take statistics over
+    with pytest.raises(TypeError):
+        simulate(g, bogus=1, **kw)
+
+
+def test_negative_scale_is_reported(apollo_18_23):
+    # All three angles held, ω 180° off the data: the best fit is a
+    # reflection (λ < 0), which must not pass silently.
+    project, _ = apollo_18_23
+    fixed = {"omega": ParameterSpec("fixed", np.pi), "phi": ParameterSpec("fixed", 0.0),
+             "kappa": ParameterSpec("fixed", np.radians(0.94))}
+    r = threed(project.model_control, project.ground_control, model_cov=project.model_control_cov,
+               ground_cov=project.ground_control_cov, sigma0=project.sigma0, parameters=fixed)
+    assert r.parameters[6] < 0
+    assert any("reflection" in note for note in r.notes)

@@ -27,7 +27,8 @@ def test_threed_command_writes_report_tables_and_json(tmp_path, capsys):
     assert printed == (out / "report.txt").read_text(encoding="utf-8")
     assert "Computed σ0                           0.012 mm" in printed
     assert sorted(p.name for p in out.iterdir()) == [
-        "control_points.csv", "iterations.csv", "parameters.csv", "report.txt", "transformed_points.csv"]
+        "check_points.csv", "control_points.csv", "iterations.csv", "parameters.csv", "report.txt",
+        "transformed_points.csv"]
     doc = json.loads(js.read_text())
     api = run_threed_project(EXAMPLE / "model_18-23.toml")
     assert doc["sigma0_computed"] == pytest.approx(api.sigma0 * 1e3, rel=1e-12)
@@ -64,7 +65,8 @@ def test_check_points_named_in_the_manifest(tmp_path):
     truth = np.array([8701.0, 5200.0, 301.0])
     k = r.points_ids.index("17")
     assert np.allclose(r.check_errors[0], r.points_ground[k] - truth)
-    # A point near the middle of the control: its true error is well inside 3σ.
+    # The σ of the difference includes the check point's own ground σ.
+    assert np.allclose(r.check_std[0], np.sqrt(r.points_std[k] ** 2 + np.array([15.0, 10.0, 25.0]) ** 2))
     assert np.all(np.abs(r.check_errors[0]) < 3 * r.check_std[0])
 
 

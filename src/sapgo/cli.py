@@ -147,6 +147,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SapgoError as exc:
         print(f"sapgo: error: {exc}", file=sys.stderr)
         return 2
+    except np.linalg.LinAlgError as exc:
+        # Input that passes every check but is numerically absurd (coordinates
+        # of 1e300, a scale of 1e-300) ends here rather than in a traceback.
+        print(f"sapgo: error: numerical failure ({exc}); check the input for values of absurd size",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("sapgo: interrupted; no output was written", file=sys.stderr)
         return 130

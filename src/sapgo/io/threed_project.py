@@ -63,6 +63,7 @@ class ThreedProject(DeclaredUnits):
     ground_control : ndarray (n, 3) [m]
     ground_control_cov : ndarray (n, 3, 3) or None (fixed)
     check_ground : dict of id to ndarray (3,) [m]
+    check_cov : dict of id to ndarray (3, 3) [m²] (empty if the ground is fixed)
     parameters : dict of name to ParameterSpec (SI)
     sigma0 : float [m]
     options : dict passed to :func:`sapgo.threed.threed`
@@ -81,6 +82,7 @@ class ThreedProject(DeclaredUnits):
     ground_control: np.ndarray
     ground_control_cov: np.ndarray | None
     check_ground: dict[str, np.ndarray]
+    check_cov: dict[str, np.ndarray]
     parameters: dict[str, ParameterSpec]
     sigma0: float
     options: dict[str, Any] = field(default_factory=dict)
@@ -308,7 +310,8 @@ def load_threed_project(path: str | Path) -> ThreedProject:
         roles={m_ids[i]: roles[i] for i in others}, model_control=ctrl_model, model_control_cov=m_cov[ctrl],
         model_points=m_xyz[others], model_points_cov=m_cov[others], ground_control=ctrl_ground,
         ground_control_cov=None if g_cov is None else g_cov[gi],
-        check_ground={m_ids[i]: g_xyz[g_pos[m_ids[i]]] for i in check}, parameters=params,
+        check_ground={m_ids[i]: g_xyz[g_pos[m_ids[i]]] for i in check},
+        check_cov={} if g_cov is None else {m_ids[i]: g_cov[g_pos[m_ids[i]]] for i in check}, parameters=params,
         sigma0=sigma0, options=options)
 
 
@@ -333,5 +336,6 @@ def run_threed_project(project: ThreedProject | str | Path, **overrides: Any) ->
                   ground_cov=project.ground_control_cov, ids=project.control_ids,
                   points=project.model_points, points_cov=project.model_points_cov,
                   points_ids=project.point_ids, check_ground=project.check_ground,
+                  check_cov=project.check_cov,
                   parameters=project.parameters, sigma0=project.sigma0,
                   **{**project.options, **overrides})

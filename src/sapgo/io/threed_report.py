@@ -207,9 +207,10 @@ def threed_csv_tables(summary: dict[str, Any]) -> dict[str, str]:
                                  "max_correction_ratio": "" if i["max_correction_ratio"] is None else i["max_correction_ratio"]}
                                 for i in summary["iterations"]], ["iteration", "sigma0", "max_correction_ratio"]),
     }
-    if summary["check_points"]:
-        tables["check_points.csv"] = _csv(summary["check_points"],
-                                          ["point", "dX", "dY", "dZ", "sX", "sY", "sZ", "zX", "zY", "zZ"])
+    # Always written (header only without check points), so a directory never
+    # mixes this run's tables with an earlier run's.
+    tables["check_points.csv"] = _csv(summary["check_points"],
+                                      ["point", "dX", "dY", "dZ", "sX", "sY", "sZ", "zX", "zY", "zZ"])
     return tables
 
 

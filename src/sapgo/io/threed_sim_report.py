@@ -63,6 +63,10 @@ def simulation_text_report(summary: dict[str, Any]) -> str:
     w(f"{summary['title']}\nproject: {summary['project']}\n")
     w(f"{summary['cases']} independent cases (seed {summary['seed']}), {summary['control_points']} control points; "
       f"iteration status: " + ", ".join(f"{k} {v}" for k, v in summary["status_counts"].items()) + "\n")
+    left = summary["cases"] - summary["status_counts"].get("converged", 0)
+    if left:
+        w(f"WARNING: {left} case(s) did not converge and are left out of the statistics below "
+          "(their numbers are in the cases table)\n")
     w(f"mean computed σ0 {summary['sigma0_mean']:.4f} (predefined {summary['sigma0_predefined']:.4f}) "
       f"{summary['units']['model']}\n\n")
     exp = next((p["coverage"] for p in summary["parameters"].values() if "coverage" in p), None)

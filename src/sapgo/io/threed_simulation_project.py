@@ -29,7 +29,7 @@ case (``examples/threed-simulation/wong1975_case2.toml``)::
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +59,8 @@ class ThreedSimulationSetup(DeclaredUnits):
     rotation : ndarray (3,) [rad]
     translation : ndarray (3,) or None [m] (None: the centroid)
     cases, seed : int
+    options : dict
+        Solver options from ``[adjustment]`` (method, max_iterations, sigma0_rtol).
     """
 
     path: Path
@@ -75,6 +77,7 @@ class ThreedSimulationSetup(DeclaredUnits):
     seed: int
     parameters: dict[str, ParameterSpec]
     sigma0: float
+    options: dict = field(default_factory=dict)
 
 
 def _vector(value, n: int, path: Path, where: str, positive: bool = False) -> np.ndarray:
@@ -98,7 +101,8 @@ def load_threed_simulation(path: str | Path) -> ThreedSimulationSetup:
         lam = similarity_from_points(p.ground_control, p.model_control)[0]
         return ThreedSimulationSetup(p.path, p.title, p.units, p.control_ids, p.ground_control,
                                      p.ground_control_cov, p.model_control_cov, lam, np.zeros(3), None,
-                                     100, 0, p.parameters, p.sigma0)
+                                     100, 0, p.parameters, p.sigma0,
+                                     {k: v for k, v in p.options.items() if k != "scale"})
     units, fm, fg, fa = _read_units(doc, path)
     sim = _section(doc, "simulation", path)
     _check_keys(sim, {"grid", "extent", "origin", "scale", "rotation", "translation", "cases", "seed"},
@@ -136,12 +140,15 @@ def load_threed_simulation(path: str | Path) -> ThreedSimulationSetup:
     rotation = _vector(sim.get("rotation", [0.0, 0.0, 0.0]), 3, path, "simulation.rotation") * fa
     translation = (_vector(sim["translation"], 3, path, "simulation.translation") * fg
                    if "translation" in sim else None)
-    sigma0, _ = _read_adjustment(doc, path, fm)
+    sigma0, options = _read_adjustment(doc, path, fm)
+    if "scale" in options:
+        raise InputError("a simulation reports both scalings of σ; remove scale from [adjustment]",
+                         file=str(path), field="adjustment.scale")
     return ThreedSimulationSetup(
         path, str(doc.get("title", path.stem)), units, ids, ground, gcov, mcov, scale, rotation, translation,
         _integer(sim.get("cases", 100), path, "simulation.cases", 1),
         _integer(sim.get("seed", 0), path, "simulation.seed", 0),
-        _read_parameters(doc, path, fm, fg, fa), sigma0 if sigma0 is not None else m_sigma[0] * fm)
+        _read_parameters(doc, path, fm, fg, fa), sigma0 if sigma0 is not None else m_sigma[0] * fm, options)
 
 
 def _vector_raw(value, path: Path) -> list:
@@ -160,4 +167,5 @@ def run_threed_simulation(setup: ThreedSimulationSetup | str | Path, **overrides
     kw = dict(scale=setup.scale, rotation=setup.rotation, cases=setup.cases, seed=setup.seed)
     kw.update({k: v for k, v in overrides.items() if v is not None})
     return simulate(setup.ground, ground_cov=setup.ground_cov, model_cov=setup.model_cov,
-                    translation=setup.translation, parameters=setup.parameters, sigma0=setup.sigma0, **kw)
+                    translation=setup.translation, parameters=setup.parameters, sigma0=setup.sigma0,
+                    **kw, **setup.options)

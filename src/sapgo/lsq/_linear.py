@@ -175,6 +175,8 @@ class DenseSystem:
         self.U = U[:, :p] if U.shape[1] > p else U
         self.s = s
         self.Vt = Vt[:s.size]
+        # Condition of the equilibrated Jacobian; eigenvalue range of the
+        # equilibrated N (they scale the Levenberg–Marquardt damping).
         self.condition = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
         self.eig_max, self.eig_min = float(s[0] ** 2), float(s[-1] ** 2)
 
@@ -329,6 +331,8 @@ class SchurSystem:
                     full[:, self.colE[self.freeE]] = vE[:, self.freeE]
                     raise _rank_error(_directions(full, self.labels), self.rcond)
                 self.deficient = True
+            # Of the reduced system only: sqrt of the eigenvalue ratio of the
+            # equilibrated S, the Jacobian-like condition of the reduced unknowns.
             self.condition = float(np.sqrt(w[-1] / w[0])) if w[0] > 0 else float("inf")
             self.eig_max, self.eig_min = float(max(w[-1], 0.0)), float(max(w[0], 0.0))
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -363,7 +367,24 @@ class SchurSystem:
         return SchurCovariance(self._Q, self._G, NEE_inv, self.rpos, self.epos)
 
 
+#: Largest problem for which a rank defect found by the reduced system is
+#: confirmed on the dense Jacobian before it is reported.
+DENSE_CHECK_LIMIT = 3000
+
+
 def linear_system(problem: Problem, labels: list[str], rcond: float, strict: bool = True):
-    """The system for the current values: Schur if the problem eliminates a set."""
-    cls = SchurSystem if problem.eliminated is not None else DenseSystem
-    return cls(problem, labels, rcond, strict)
+    """The system for the current values: Schur if the problem eliminates a set.
+
+    Forming S = N_RR − N_RE N_EE⁻¹ N_ER cancels digits when the eliminated
+    points are weakly observed, so a rank defect of S may be numerical only;
+    for problems of moderate size the dense Jacobian then decides (and is
+    used for this iteration when it finds full rank).
+    """
+    if problem.eliminated is None:
+        return DenseSystem(problem, labels, rcond, strict)
+    try:
+        return SchurSystem(problem, labels, rcond, strict)
+    except RankDeficiencyError:
+        if problem.n_unknowns() > DENSE_CHECK_LIMIT:
+            raise
+        return DenseSystem(problem, labels, rcond, strict)

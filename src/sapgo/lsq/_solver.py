@@ -89,7 +89,8 @@ class LeastSquaresResult:
     residuals : dict of str to ndarray
         ``f(x) − l`` per observation group, shape (n, m).
     condition : float
-        Condition number of the equilibrated Jacobian at the solution.
+        Condition number at the solution: of the equilibrated Jacobian (dense
+        solver), or of the reduced system's unknowns (Schur solver).
     warnings : list of str
     """
 

@@ -12,6 +12,11 @@ from ..statistics import Coverage, coverage
 from ._transform import PARAMETERS, ParameterSpec, _as_cov, threed, transformation_model
 
 
+def _rms(a: np.ndarray) -> np.ndarray:
+    """Column root mean square; NaN for no rows."""
+    return np.sqrt(np.mean(a ** 2, axis=0)) if len(a) else np.full(a.shape[1], np.nan)
+
+
 @dataclass
 class ThreedSimulation:
     """K independent simulated absolute orientations of the same configuration.
@@ -47,14 +52,19 @@ class ThreedSimulation:
     def cases(self) -> int:
         return self.estimates.shape[0]
 
+    @property
+    def converged(self) -> np.ndarray:
+        """Mask of the cases whose iteration converged, shape (K,)."""
+        return np.array([s == "converged" for s in self.status], dtype=bool)
+
     def expected_rms(self, scale: str = "a priori") -> np.ndarray:
-        """Root mean square of the predicted σ over cases, shape (7,)."""
+        """Root mean square of the predicted σ over converged cases, shape (7,)."""
         s = self.std_apriori if scale == "a priori" else self.std
-        return np.sqrt(np.mean(s ** 2, axis=0))
+        return _rms(s[self.converged])
 
     def true_rms(self) -> np.ndarray:
-        """Root mean square of the true errors over cases, shape (7,)."""
-        return np.sqrt(np.mean(self.true_errors ** 2, axis=0))
+        """Root mean square of the true errors over converged cases, shape (7,)."""
+        return _rms(self.true_errors[self.converged])
 
     def coverage(self, scale: str = "a posteriori", confidence: float = 0.99) -> dict[str, list[Coverage]]:
         """Per free parameter, the coverage of true errors by σ.
@@ -64,7 +74,8 @@ class ThreedSimulation:
         """
         s = self.std_apriori if scale == "a priori" else self.std
         dof = None if scale == "a priori" else self.redundancy
-        return {p: coverage(self.true_errors[:, k], s[:, k], confidence=confidence, dof=dof)
+        ok = self.converged
+        return {p: coverage(self.true_errors[ok, k], s[ok, k], confidence=confidence, dof=dof)
                 for k, p in enumerate(PARAMETERS) if np.any(s[:, k] > 0)}
 
 
@@ -72,7 +83,7 @@ def simulate(ground: np.ndarray, *, ground_cov: np.ndarray | None, model_cov: np
              scale: float, rotation: Sequence[float] = (0.0, 0.0, 0.0),
              translation: Sequence[float] | None = None, cases: int = 1, seed: int = 0,
              parameters: Mapping[str, ParameterSpec] | None = None,
-             sigma0: float | None = None, max_iterations: int = 50) -> ThreedSimulation:
+             sigma0: float | None = None, **solver_options) -> ThreedSimulation:
     """Simulate absolute orientations and compare σ with true errors.
 
     From true ground coordinates of the control points, their σ, the model σ
@@ -97,11 +108,23 @@ def simulate(ground: np.ndarray, *, ground_cov: np.ndarray | None, model_cov: np
     translation : (X_T, Y_T, Z_T) [m], default the centroid of ``ground``.
     cases : int
     seed : int
-    parameters : optional ParameterSpec per parameter (weighted or fixed ones
-        are perturbed by their σ for weighted, taken as true for fixed).
+    parameters : optional ParameterSpec per parameter
+        A fixed parameter is held at its true value; a weighted one is
+        measured as its true value perturbed by its σ, in every case (the
+        values given in the specs are not used: the truth is ``rotation``,
+        ``translation`` and ``scale``).
     sigma0 : float, optional
         Predefined σ0; default the first model σ.
+    **solver_options
+        ``method``, ``max_iterations``, ``sigma0_rtol``, ``correction_tol`` of
+        :func:`threed`.
+
+    Statistics (expected and true RMS, coverage) are taken over the cases
+    whose iteration converged; the others are counted in ``status``.
     """
+    bad = set(solver_options) - {"method", "max_iterations", "sigma0_rtol", "correction_tol"}
+    if bad:
+        raise TypeError(f"unexpected keyword argument(s) {sorted(bad)}")
     ground = np.asarray(ground, dtype=float)
     n = ground.shape[0]
     mcov = _as_cov(model_cov, n, "model coordinates")
@@ -129,13 +152,16 @@ def simulate(ground: np.ndarray, *, ground_cov: np.ndarray | None, model_cov: np
             else:
                 case_specs[name] = sp
         r = threed(x_obs, X_obs, model_cov=mcov, ground_cov=gcov, parameters=case_specs, sigma0=s0,
-                   max_iterations=max_iterations)
+                   **solver_options)
         idx = r.lsq.problem.unknown_index()["transformation"][0]
         last = np.zeros(7)
         free = idx >= 0
         last[free] = r.lsq.last_correction[idx[free]]
         out["est"][c], out["std"][c], out["std0"][c] = r.parameters, r.parameters_std, r.parameters_std_apriori
-        out["err"][c], out["last"][c] = r.parameters - truth, last
+        err = r.parameters - truth
+        # Angles are defined modulo 2π: a true κ of 200° comes back as −160°.
+        err[3:6] = (err[3:6] + np.pi) % (2 * np.pi) - np.pi
+        out["err"][c], out["last"][c] = err, last
         sig0[c] = r.sigma0
         status.append(r.lsq.status)
         redundancy = r.lsq.redundancy

@@ -30,7 +30,9 @@ class SurfaceOrientation:
         In the order of :data:`PARAMETERS` [m, rad, dimensionless].
     covariance : ndarray, shape (7, 7)
     tilt_std_max : float
-        Semi-major axis of the normal's error ellipse [rad].
+        Semi-major axis of the error ellipse of the surface normal's direction
+        [rad], whatever the surface's attitude (the normal is that of the
+        best-fitting plane through the points).
     """
 
     ids: list[str]
@@ -86,6 +88,13 @@ def surface_orientation(points: np.ndarray, covariance: np.ndarray, *,
         model, ids=["points"], components=tuple(f"{c}{i}" for i in (ids or range(n)) for c in "XYZ")))
     res = solve(problem, max_iterations=1)
     Cs = res.covariance_of([("surface", 0)], "a priori")
-    ev = np.linalg.eigvalsh(Cs[3:5, 3:5])
+    # Near the identity M ≈ I − [Ω]× with Ω = (ω, φ, κ), so the surface turns
+    # by +Ω and its normal n by Ω × n; its tilt error is that vector's part
+    # in the tangent plane, for any orientation of the surface.
+    _, _, Vt = np.linalg.svd(shape, full_matrices=True)
+    normal, tangent = Vt[2], Vt[:2]
+    A = -np.array([[0.0, -normal[2], normal[1]], [normal[2], 0.0, -normal[0]], [-normal[1], normal[0], 0.0]])
+    B = tangent @ A
+    ev = np.linalg.eigvalsh(B @ Cs[3:6, 3:6] @ B.T)
     return SurfaceOrientation([str(i) for i in (ids or range(1, n + 1))], centroid,
                               np.sqrt(np.diag(Cs)), Cs, float(np.sqrt(ev.max())))

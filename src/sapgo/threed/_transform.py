@@ -133,9 +133,14 @@ class ThreedResult:
     points_ground, points_std : ndarray, shape (k, 3)
     points_covariance : ndarray, shape (k, 3, 3)
     points_std_eq410 : ndarray, shape (k, 3)
-        The same σ by Eq. (4.10): diagonal parameter variances and diagonal
-        model-coordinate variances only, as the 1974 program did.
-    check_ids, check_errors : true errors (transformed − known) of check points
+        The same σ by Eq. (4.10): the parameters' variances (in the chosen
+        scaling) and the stated model-coordinate variances, no covariances,
+        as the 1974 program did.
+    check_ids : list of str
+    check_errors : ndarray, shape (c, 3)
+        Transformed minus known ground coordinates of the check points.
+    check_std : ndarray, shape (c, 3)
+        σ of those differences: transformed σ and the known coordinates' σ.
     lsq : LeastSquaresResult
         Everything the engine knows (history, validity, full covariance).
     """
@@ -190,6 +195,7 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
            ground_cov: np.ndarray | None, ids: Sequence[str] | None = None,
            points: np.ndarray | None = None, points_cov: np.ndarray | None = None,
            points_ids: Sequence[str] | None = None, check_ground: Mapping[str, np.ndarray] | None = None,
+           check_cov: Mapping[str, np.ndarray] | None = None,
            parameters: Mapping[str, ParameterSpec] | None = None, sigma0: float = 1.0,
            scale: Scale = "a posteriori", method: Literal["gauss-newton", "levenberg-marquardt"] = "gauss-newton",
            max_iterations: int = 50, sigma0_rtol: float = 0.01, correction_tol: float = 1e-6) -> ThreedResult:
@@ -213,6 +219,10 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
     check_ground : mapping of id to ndarray (3,), optional
         Known ground coordinates of some of ``points``: their true errors are
         reported (check points).
+    check_cov : mapping of id to ndarray (3, 3), optional
+        Covariance of those known coordinates [m²]: the σ of a check point's
+        error combines it with the transformed point's σ (default: known
+        coordinates error-free).
     parameters : mapping of name to ParameterSpec, optional
         Per parameter of :data:`PARAMETERS`; unnamed ones are free. Values in
         SI units (radians for angles, dimensionless scale).
@@ -246,9 +256,6 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
     if unknown:
         raise InputError(f"unknown transformation parameter(s) {sorted(unknown)}; expected {PARAMETERS}")
     spec = [specs.get(p, ParameterSpec()) for p in PARAMETERS]
-    n_free = sum(s.mode == "free" for s in spec)
-    if n < 3 and n_free == 7:
-        raise InputError(f"at least three control points are needed, got {n}")
     model_cov = _as_cov(model_cov, n, "model coordinates")
 
     # Initial values: closed-form similarity, then the held/measured values.
@@ -299,8 +306,10 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
     # Full propagation: parameter covariance plus model-coordinate covariance,
     # the latter scaled like everything else a posteriori.
     Cpts = np.einsum("nia,ab,njb->nij", Jp, Cp, Jp) + factor * np.einsum("ia,nab,jb->nij", Jx, pcov, Jx)
+    # Eq. (4.10) as printed: parameter variances and the stated model
+    # variances, no covariances.
     Ceq = (np.einsum("nia,a,nia->ni", Jp, np.diag(Cp), Jp)
-           + factor * np.einsum("ia,na,ia->ni", Jx, np.diagonal(pcov, axis1=1, axis2=2), Jx))
+           + np.einsum("ia,na,ia->ni", Jx, np.diagonal(pcov, axis1=1, axis2=2), Jx))
     check_ground = dict(check_ground or {})
     missing = set(check_ground) - set(points_ids)
     if missing:
@@ -308,9 +317,14 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
     check_ids = [i for i in points_ids if i in check_ground]
     pos = {i: j for j, i in enumerate(points_ids)}
     check_err = np.array([Xp[pos[i]] - np.asarray(check_ground[i], dtype=float) for i in check_ids]).reshape(-1, 3)
-    check_std = np.array([np.sqrt(np.diag(Cpts[pos[i]])) for i in check_ids]).reshape(-1, 3)
+    check_cov = dict(check_cov or {})
+    check_std = np.array([np.sqrt(np.diag(Cpts[pos[i]] + np.asarray(check_cov.get(i, np.zeros((3, 3))))))
+                          for i in check_ids]).reshape(-1, 3)
 
     notes = list(res.warnings)
+    if par[6] <= 0:
+        notes.append(f"the adjusted scale is {par[6]:.3g} ≤ 0: the solution is a reflection, not a similarity; "
+                     "check the fixed or weighted angles")
     return ThreedResult(
         parameters=par.copy(), parameters_std=np.sqrt(np.diag(Cp)),
         parameters_std_apriori=np.sqrt(np.diag(res.covariance_of([("transformation", 0)], "a priori"))),
