@@ -222,6 +222,17 @@ def _plain(obj: Any) -> Any:
     raise TypeError(f"{type(obj).__name__} is not JSON serializable")
 
 
+def _finite(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (float, np.floating)) and not np.isfinite(obj):
+        return None
+    return obj
+
+
 def to_json(summary: dict[str, Any]) -> str:
-    """JSON text of a summary; NumPy scalars and arrays become plain numbers and lists."""
-    return json.dumps(summary, indent=2, ensure_ascii=False, default=_plain) + "\n"
+    """JSON text of a summary; NumPy scalars and arrays become plain numbers
+    and lists, NaN and infinity become null (JSON has neither)."""
+    return json.dumps(_finite(summary), indent=2, ensure_ascii=False, default=_plain, allow_nan=False) + "\n"
