@@ -341,10 +341,14 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         rule_s0 = (sigma0_rtol is not None and redundancy > 0 and undamped
                    and abs(history[-1].sigma0 - history[-2].sigma0) < sigma0_rtol * s0)
         rule_dx = correction_tol is not None and bool(ratio < correction_tol)
-        if rule_s0 or rule_dx:
+        # Error-free data: the residuals vanish, σ with them, and the
+        # corrections become rounding noise that no σ-relative rule catches.
+        rule_round = bool(np.all(np.abs(dx) <= 1e-12 * np.abs(x))) and p > 0
+        if rule_s0 or rule_dx or rule_round:
             status = "converged"
             message = (f"σ0 changed by less than {sigma0_rtol:g}·σ0 in iteration {it}" if rule_s0 else
-                       f"all corrections below {correction_tol:g}·σ in iteration {it}")
+                       f"all corrections below {correction_tol:g}·σ in iteration {it}" if rule_dx else
+                       f"corrections at rounding level (below 1e-12 of the values) in iteration {it}")
             break
         if method == "gauss-newton":
             if cost > 1e6 * best_cost or (it >= 3 and all(
