@@ -108,3 +108,25 @@ def test_only_one_set_can_be_eliminated():
     p.add_parameters("a", np.zeros((2, 3)), eliminate=True)
     with pytest.raises(ValueError, match="only one"):
         p.add_parameters("b", np.zeros((2, 3)), eliminate=True)
+
+
+def test_cholesky_and_eigendecomposition_paths_agree(monkeypatch):
+    """Large reduced systems are factored by Cholesky, small ones by eigh:
+    on the same block both give the same solution and σ."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from blocks import block_problem, make_block
+
+    from sapgo.lsq import _linear
+    b = make_block(strips=2, photos=6)
+    kw = dict(sigma0_rtol=None, correction_tol=1e-9)
+    monkeypatch.setattr(_linear.SchurSystem, "EIGH_LIMIT", 10 ** 6)
+    by_eigh = solve(block_problem(b, seed=2)[0], **kw)
+    monkeypatch.setattr(_linear.SchurSystem, "EIGH_LIMIT", 0)
+    by_chol = solve(block_problem(b, seed=2)[0], **kw)
+    np.testing.assert_allclose(by_chol.x, by_eigh.x, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(by_chol.std("stations"), by_eigh.std("stations"), rtol=1e-8)
+    np.testing.assert_allclose(by_chol.std("points"), by_eigh.std("points"), rtol=1e-8)
+    sel = [("stations", 0), ("points", 5)]
+    np.testing.assert_allclose(by_chol.covariance_of(sel), by_eigh.covariance_of(sel), rtol=1e-7, atol=1e-18)

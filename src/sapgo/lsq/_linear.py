@@ -53,6 +53,16 @@ def _untouched_error(names: list[str]) -> RankDeficiencyError:
                                [[(nm, 1.0)] for nm in names])
 
 
+def _cholesky_inverse(L: np.ndarray) -> np.ndarray:
+    """Inverse of L Lᵀ from its lower Cholesky factor (LAPACK potri)."""
+    from scipy.linalg import lapack
+    inv, info = lapack.dpotri(L, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"potri failed (info {info})")
+    inv = np.tril(inv)
+    return inv + np.tril(inv, -1).T
+
+
 class DenseCovariance:
     """``N⁻¹`` held as a dense matrix."""
 
@@ -78,58 +88,108 @@ class DenseCovariance:
 class SchurCovariance:
     """``N⁻¹`` of a system with eliminated point blocks, kept in factored form.
 
-    Every unknown ``u`` is written as ``a_uᵀ`` acting on the reduced unknowns
-    plus, for point unknowns, the point's own block: the covariance of any
-    selection is ``A Q_RR Aᵀ + D`` with ``D`` the ``N_jj⁻¹`` of points
-    selected together.
+    Every unknown ``u`` is written as a row ``a_u`` acting on the reduced
+    unknowns — a unit vector for a reduced unknown, ``−G_e[c]`` (non-zero only
+    on the reduced columns point e couples to) for component c of point e —
+    so the covariance of any selection is ``A Q_RR Aᵀ + D``, ``D`` holding the
+    ``N_ee⁻¹`` of points selected together (Brown; Wong 1974 Eq. 2.4).
     """
 
-    def __init__(self, Q: np.ndarray, G: np.ndarray, NEE_inv: np.ndarray, rpos: np.ndarray,
-                 epos: np.ndarray) -> None:
-        self.Q, self.G, self.NEE_inv = Q, G, NEE_inv
-        self.rpos, self.epos = rpos, epos  # per unknown: reduced index or -1; (block, comp) or -1
+    #: Largest full covariance :meth:`full` will form (unknowns).
+    FULL_LIMIT = 20000
 
-    def _rows(self, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def __init__(self, Q: np.ndarray, NEE_inv: np.ndarray, coupling: list, rpos: np.ndarray,
+                 epos: np.ndarray) -> None:
+        self.Q, self.NEE_inv, self.rpos, self.epos = Q, NEE_inv, rpos, epos
+        nE = NEE_inv.shape[0]
+        # coupling: per width group (points P, reduced columns (nP, w), G (nP, k, w))
+        self.coupling = coupling
+        self.group_of = np.full(nE, -1, dtype=np.intp)
+        self.pos_in = np.zeros(nE, dtype=np.intp)
+        for g, (P, _, _) in enumerate(coupling):
+            self.group_of[P] = g
+            self.pos_in[P] = np.arange(P.size)
+
+    def _rows(self, cols: np.ndarray):
+        """Sparse rows a_u (CSR, len × nR) and the (block, comp) of point unknowns."""
+        from scipy import sparse
         cols = np.asarray(cols, dtype=np.intp)
         nR = self.Q.shape[0]
-        A = np.zeros(cols.shape + (nR,))
         r = self.rpos[cols]
-        isR = r >= 0
-        A[isR, r[isR]] = 1.0
         e, c = self.epos[cols, 0], self.epos[cols, 1]
-        isE = e >= 0
-        A[isE] = -self.G[e[isE], c[isE]]
+        ri, ci, vi = [np.flatnonzero(r >= 0)], [r[r >= 0]], [np.ones(int(np.sum(r >= 0)))]
+        for g, (P, pc, G) in enumerate(self.coupling):
+            sel = np.flatnonzero((e >= 0) & (self.group_of[np.maximum(e, 0)] == g))
+            if sel.size:
+                pos = self.pos_in[e[sel]]
+                ri.append(np.repeat(sel, pc.shape[1]))
+                ci.append(pc[pos].ravel())
+                vi.append(-G[pos, c[sel]].ravel())
+        A = sparse.csr_matrix((np.concatenate(vi), (np.concatenate(ri), np.concatenate(ci))),
+                              shape=(cols.size, nR))
         return A, e, c
 
     def sub(self, cols: np.ndarray) -> np.ndarray:
         A, e, c = self._rows(cols)
-        C = A @ self.Q @ A.T
+        C = np.asarray((A @ (A @ self.Q).T).T) if A.shape[0] else np.zeros((0, 0))
         same = (e[:, None] == e[None, :]) & (e[:, None] >= 0)
         ei, ci, cj = np.maximum(e, 0)[:, None], np.maximum(c, 0)[:, None], np.maximum(c, 0)[None, :]
         return C + np.where(same, self.NEE_inv[ei, ci, cj], 0.0)
 
+    def _point_blocks(self, points: np.ndarray) -> np.ndarray:
+        """``N_ee⁻¹ + G_e Q G_eᵀ`` for the given points, shape (n, k, k)."""
+        out = self.NEE_inv[points].copy()
+        g_of = self.group_of[points]
+        for g, (P, pc, G) in enumerate(self.coupling):
+            sel = np.flatnonzero(g_of == g)
+            for chunk in np.array_split(sel, max(1, sel.size // 20000 + 1)):
+                if chunk.size == 0:
+                    continue
+                pos = self.pos_in[points[chunk]]
+                cc = pc[pos]
+                Qs = self.Q[cc[:, :, None], cc[:, None, :]]
+                Gp = G[pos]
+                out[chunk] += np.einsum("pkw,pwv,plv->pkl", Gp, Qs, Gp)
+        return out
+
     def diag(self) -> np.ndarray:
         p = self.rpos.size
-        A, e, c = self._rows(np.arange(p))
-        d = np.einsum("ur,rs,us->u", A, self.Q, A)
-        isE = e >= 0
-        d[isE] += self.NEE_inv[e[isE], c[isE], c[isE]]
+        d = np.zeros(p)
+        isR = self.rpos >= 0
+        d[isR] = np.diag(self.Q)[self.rpos[isR]]
+        isE = self.epos[:, 0] >= 0
+        if isE.any():
+            blocks = self._point_blocks(np.arange(self.NEE_inv.shape[0]))
+            d[isE] = blocks[self.epos[isE, 0], self.epos[isE, 1], self.epos[isE, 1]]
         return d
 
     def full(self) -> np.ndarray:
-        return self.sub(np.arange(self.rpos.size))
+        p = self.rpos.size
+        if p > self.FULL_LIMIT:
+            from ..errors import SapgoError
+            raise SapgoError(f"the full covariance of {p} unknowns would need {p * p * 8 / 2**30:.1f} GiB; "
+                             "ask for blocks (block_covariances, covariance_of, variances) instead")
+        return self.sub(np.arange(p))
 
     def blocks(self, cols: np.ndarray) -> np.ndarray:
         """Covariance of each row of ``cols`` (shape (n, k), −1 = fixed → 0)."""
         n, k = cols.shape
         free = cols >= 0
-        A, e, c = self._rows(np.where(free, cols, 0).ravel())
-        A, e, c = A.reshape(n, k, -1), e.reshape(n, k), c.reshape(n, k)
-        C = np.einsum("nkr,rs,nls->nkl", A, self.Q, A)
-        same = (e[:, :, None] == e[:, None, :]) & (e[:, :, None] >= 0)
-        ee, cc = np.maximum(e, 0), np.maximum(c, 0)
-        C += np.where(same, self.NEE_inv[ee[:, :, None], cc[:, :, None], cc[:, None, :]], 0.0)
-        return C * (free[:, :, None] & free[:, None, :])
+        safe = np.where(free, cols, 0)
+        e = self.epos[safe, 0]
+        mask = free[:, :, None] & free[:, None, :]
+        # A block of the eliminated set: all its free components share one point.
+        rows_e = np.where(free, e, -1).max(axis=1)
+        if np.all((rows_e >= 0) | ~free.any(axis=1)) and np.any(rows_e >= 0):
+            out = np.zeros((n, k, k))
+            has = rows_e >= 0
+            blocks = self._point_blocks(rows_e[has])
+            comp = self.epos[safe, 1]
+            cc = comp[has]
+            out[has] = blocks[np.arange(has.sum())[:, None, None], cc[:, :, None], cc[:, None, :]]
+            return out * mask
+        r = self.rpos[safe]
+        return self.Q[r[:, :, None], r[:, None, :]] * mask
 
 
 class DenseSystem:
@@ -201,10 +261,17 @@ class SchurSystem:
     """Brown's reduced normal equations with one eliminated parameter set.
 
     Every observation group may touch at most one block of the eliminated set
-    per member, so that its part of N is block diagonal.
+    per member, so that its part of N is block diagonal. N_ER is held block
+    sparse (each point with the reduced columns it couples to), the reduced
+    system S densely: memory grows as points × couplings + reduced².
     """
 
+    #: Reduced systems up to this size are factored by a symmetric
+    #: eigendecomposition (exact rank and condition); larger ones by Cholesky.
+    EIGH_LIMIT = 600
+
     def __init__(self, problem: Problem, labels: list[str], rcond: float, strict: bool = True) -> None:
+        from scipy import sparse
         E = problem.eliminated
         ps = problem.parameter_sets[E]
         index = problem.unknown_index()
@@ -221,14 +288,13 @@ class SchurSystem:
         epos = np.full((p, 2), -1, dtype=np.intp)
         bi, ci = np.nonzero(freeE)
         epos[colE[freeE], 0], epos[colE[freeE], 1] = bi, ci
-        self.rpos, self.epos, self.colE, self.freeE = rpos, epos, colE, freeE
+        self.rpos, self.epos, self.colE, self.freeE, self.nR = rpos, epos, colE, freeE, nR
 
         n_obs = problem.n_observations()
         r = np.empty(n_obs)
-        JR = np.zeros((n_obs, nR))
         NEE = np.zeros((nE, k, k))
         bE = np.zeros((nE, k))
-        e_uses = []
+        jr, pe, pc, pw = [], [], [], []
         row = 0
         for g in problem.groups:
             n, m = g.observed.shape
@@ -241,51 +307,60 @@ class SchurSystem:
             rw = np.einsum("nij,nj->ni", g.whitener, np.asarray(pred, dtype=float).reshape(n, m) - g.observed)
             r[row:row + n * m] = rw.ravel()
             rows = row + np.arange(n * m).reshape(n, m)
+            JwE, eidx, JwR, colsR = None, None, [], []
             for (s, idx), Jb in zip(g.uses, jacs):
                 Jw = np.einsum("nij,njk->nik", g.whitener, np.asarray(Jb, dtype=float).reshape(n, m, -1))
                 if s == E:
-                    Jw = Jw * freeE[idx][:, None, :]
-                    np.add.at(NEE, idx, np.einsum("nmk,nml->nkl", Jw, Jw))
-                    np.add.at(bE, idx, np.einsum("nmk,nm->nk", Jw, rw))
-                    e_uses.append((rows, idx, Jw))
+                    JwE, eidx = Jw * freeE[idx][:, None, :], idx
+                    np.add.at(NEE, idx, np.einsum("nmk,nml->nkl", JwE, JwE))
+                    np.add.at(bE, idx, np.einsum("nmk,nm->nk", JwE, rw))
                     continue
-                cols = rpos[np.where(index[s][idx] >= 0, index[s][idx], 0)]
-                cols = np.where(index[s][idx] >= 0, cols, -1)
-                kk = cols.shape[1]
-                rr = np.broadcast_to(rows[:, :, None], (n, m, kk))
-                cc = np.broadcast_to(cols[:, None, :], (n, m, kk))
-                keep = cc >= 0
-                np.add.at(JR, (rr[keep], cc[keep]), Jw[keep])
+                u = index[s][idx]
+                cols = np.where(u >= 0, rpos[np.maximum(u, 0)], -1)
+                keep = np.broadcast_to(cols[:, None, :] >= 0, Jw.shape)
+                jr.append((np.broadcast_to(rows[:, :, None], Jw.shape)[keep],
+                           np.broadcast_to(cols[:, None, :], Jw.shape)[keep], Jw[keep]))
+                JwR.append(Jw)
+                colsR.append(cols)
+            if JwE is not None and JwR:
+                W = np.einsum("nmk,nmw->nwk", JwE, np.concatenate(JwR, axis=2))
+                cols = np.concatenate(colsR, axis=1)
+                keep = cols >= 0
+                pe.append(np.broadcast_to(eidx[:, None], cols.shape)[keep])
+                pc.append(cols[keep])
+                pw.append(W[keep])
             row += n * m
         self.r, self.cost = r, float(r @ r)
-        self.finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(JR)) and np.all(np.isfinite(NEE)))
+        if jr:
+            JR = sparse.csr_matrix((np.concatenate([t[2] for t in jr]),
+                                    (np.concatenate([t[0] for t in jr]), np.concatenate([t[1] for t in jr]))),
+                                   shape=(n_obs, nR))
+        else:
+            JR = sparse.csr_matrix((n_obs, nR))
+        self.finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(JR.data)) and np.all(np.isfinite(NEE))
+                           and all(np.all(np.isfinite(w)) for w in pw))
         self.deficient = False
         if not self.finite:
             return
-        NER = np.zeros((nE, k, nR))
-        for rows, idx, Jw in e_uses:
-            np.add.at(NER, idx, np.einsum("nmk,nmr->nkr", Jw, JR[rows]))
-        # Fixed point components: a unit pivot keeps the block invertible and
-        # their correction zero (their rows of b and N_ER are zero).
+        self.coupling = self._couple(pe, pc, pw, nE, k)
         fb, fc = np.nonzero(~freeE)
         NEE[fb, fc, fc] = 1.0
-        self.NEE, self.NER, self.bE = NEE, NER, bE
-        self.NRR, self.bR, self.JR = JR.T @ JR, JR.T @ r, JR
+        self.NEE, self.bE = NEE, bE
+        self.NRR = (JR.T @ JR).toarray()
+        self.bR = JR.T @ r
 
         # Rank: each point block, then the reduced system.
         dE = np.sqrt(np.diagonal(NEE, axis1=1, axis2=2))
         untouchedE = freeE & ~(dE > 0)
         dR = np.sqrt(np.diag(self.NRR))
         untouchedR = ~(dR > 0)
-        if (untouchedE.any() or untouchedR.any()):
+        if untouchedE.any() or untouchedR.any():
             names = [labels[i] for i in np.concatenate([colE[untouchedE], Rcols[untouchedR]])]
             if strict:
                 raise _untouched_error(sorted(names, key=labels.index))
             self.deficient = True
-        dE = np.where(dE > 0, dE, 1.0)
-        dR = np.where(dR > 0, dR, 1.0)
-        self.dE, self.dR = dE, dR
-        eigE = np.linalg.eigvalsh(NEE / dE[:, :, None] / dE[:, None, :])
+        self.dE, self.dR = np.where(dE > 0, dE, 1.0), np.where(dR > 0, dR, 1.0)
+        eigE = np.linalg.eigvalsh(NEE / self.dE[:, :, None] / self.dE[:, None, :])
         badE = eigE[:, 0] <= max(rcond ** 2, 100 * k * np.finfo(float).eps) * eigE[:, -1]
         if badE.any():
             if strict:
@@ -298,8 +373,47 @@ class SchurSystem:
         self.labels, self.rcond = labels, rcond
         self._factor(0.0, strict)
 
+    @staticmethod
+    def _couple(pe, pc, pw, nE: int, k: int) -> list:
+        """N_ER per point, grouped by the number of reduced columns it couples to."""
+        if not pe:
+            return []
+        e, c, w = np.concatenate(pe), np.concatenate(pc), np.concatenate(pw)
+        order = np.lexsort((c, e))
+        e, c, w = e[order], c[order], w[order]
+        new = np.ones(e.size, dtype=bool)
+        new[1:] = (e[1:] != e[:-1]) | (c[1:] != c[:-1])
+        starts = np.flatnonzero(new)
+        w = np.add.reduceat(w, starts, axis=0)
+        e, c = e[starts], c[starts]
+        counts = np.bincount(e, minlength=nE)
+        offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        groups = []
+        for width in np.unique(counts[counts > 0]):
+            P = np.flatnonzero(counts == width)
+            at = offsets[P][:, None] + np.arange(width)
+            groups.append((P, c[at], np.swapaxes(w[at], 1, 2)))  # (nP,), (nP, w), (nP, k, w)
+        return groups
+
+    def _reduce(self, NEE_inv: np.ndarray, NRR: np.ndarray) -> tuple[np.ndarray, list]:
+        """S = N_RR − Σ N_eRᵀ N_ee⁻¹ N_eR, and G_e = N_ee⁻¹ N_eR per width group."""
+        nR = self.nR
+        S = NRR.copy()
+        flat, vals, G = [], [], []
+        for P, cols, W in self.coupling:
+            Gp = NEE_inv[P] @ W
+            G.append((P, cols, Gp))
+            T = np.einsum("pkw,pkv->pwv", W, Gp)
+            flat.append((cols[:, :, None] * nR + cols[:, None, :]).ravel())
+            vals.append(T.ravel())
+        if flat:
+            S -= np.bincount(np.concatenate(flat), weights=np.concatenate(vals),
+                             minlength=nR * nR).reshape(nR, nR)
+        return 0.5 * (S + S.T), G
+
     def _factor(self, lam: float, strict: bool = False) -> None:
         """Reduce and factor for damping λ (cached for the last λ)."""
+        import scipy.linalg as sl
         NEE, NRR = self.NEE, self.NRR
         if lam:
             k = NEE.shape[1]
@@ -307,45 +421,73 @@ class SchurSystem:
             NRR = NRR + lam * np.diag(np.diag(NRR))
         with np.errstate(all="ignore"):
             NEE_inv = np.linalg.inv(NEE)
-        G = NEE_inv @ self.NER
-        S = NRR - np.einsum("ekr,eks->rs", self.NER, G)
-        S = 0.5 * (S + S.T)
+        S, G = self._reduce(NEE_inv, NRR)
         d = 1.0 / self.dR
-        w, V = np.linalg.eigh(S * d[:, None] * d[None, :])
-        if lam == 0.0:
-            # Eigenvalues of a formed N carry rounding of about n·eps of the
-            # largest, far above rcond² (the singular-value limit squared).
-            # Relative to the unit diagonal of the equilibrated N_RR, not to the
-            # largest eigenvalue of S, which is itself rounding when every
-            # reduced direction is free.
-            small = w <= max(self.rcond ** 2, 100 * w.size * np.finfo(float).eps)
-            if small.any():
-                if strict:
-                    # Extend each undetermined reduced direction to the points
-                    # (Δ_E = −G Δ_R), in equilibrated coordinates.
-                    vR = (V[:, small] * d[:, None]).T
-                    vE = -np.einsum("ekr,nr->nek", G, vR) * self.dE
-                    p = self.rpos.size
-                    full = np.zeros((vR.shape[0], p))
-                    full[:, self.rpos >= 0] = (vR / d)[:, self.rpos[self.rpos >= 0]]
-                    full[:, self.colE[self.freeE]] = vE[:, self.freeE]
-                    raise _rank_error(_directions(full, self.labels), self.rcond)
-                self.deficient = True
-            # Of the reduced system only: sqrt of the eigenvalue ratio of the
-            # equilibrated S, the Jacobian-like condition of the reduced unknowns.
-            self.condition = float(np.sqrt(w[-1] / w[0])) if w[0] > 0 else float("inf")
-            self.eig_max, self.eig_min = float(max(w[-1], 0.0)), float(max(w[0], 0.0))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            winv = np.where(w > 0.0, 1.0 / w, 0.0)
-        Q = (V * winv) @ V.T * d[:, None] * d[None, :]
-        self._lam, self._Q, self._G, self._NEE_inv = lam, Q, G, NEE_inv
+        Ss = S * d[:, None] * d[None, :]
+        tol = max(self.rcond ** 2, 100 * max(self.nR, 1) * np.finfo(float).eps)
+        chol = None
+        if self.nR > self.EIGH_LIMIT:
+            try:
+                chol = sl.cho_factor(Ss, lower=True, check_finite=False)
+                piv = np.diag(chol[0]) ** 2
+                if piv.min() <= tol:
+                    chol = None
+            except np.linalg.LinAlgError:
+                chol = None
+        if chol is None:
+            w, V = np.linalg.eigh(Ss)
+            if lam == 0.0:
+                # Relative to the unit diagonal of the equilibrated N_RR, not
+                # to the largest eigenvalue of S, which is itself rounding when
+                # every reduced direction is free.
+                small = w <= tol
+                if small.any():
+                    if strict:
+                        vR = (V[:, small] * d[:, None]).T
+                        full = np.zeros((vR.shape[0], self.rpos.size))
+                        full[:, self.rpos >= 0] = (vR / d)[:, self.rpos[self.rpos >= 0]]
+                        vE = np.zeros((vR.shape[0],) + self.bE.shape)
+                        for P, cols, Gp in G:
+                            vE[:, P] = -np.einsum("pkw,npw->npk", Gp, vR[:, cols])
+                        vE *= self.dE
+                        full[:, self.colE[self.freeE]] = vE[:, self.freeE]
+                        raise _rank_error(_directions(full, self.labels), self.rcond)
+                    self.deficient = True
+                self.condition = float(np.sqrt(w[-1] / w[0])) if w[0] > 0 else float("inf")
+                self.eig_max, self.eig_min = float(max(w[-1], 0.0)), float(max(w[0], 0.0))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                winv = np.where(w > 0.0, 1.0 / w, 0.0)
+            self._solve = lambda b, V=V, winv=winv, d=d: d * (V @ (winv * (V.T @ (d * b))))
+            self._inverse = lambda V=V, winv=winv, d=d: (V * winv) @ V.T * d[:, None] * d[None, :]
+        else:
+            if lam == 0.0:
+                piv = np.diag(chol[0]) ** 2
+                self.condition = float(np.sqrt(piv.max() / piv.min()))
+                self.eig_max, self.eig_min = float(piv.max()), float(piv.min())
+            self._solve = lambda b, chol=chol, d=d: d * sl.cho_solve(chol, d * b, check_finite=False)
+            self._inverse = lambda chol=chol, d=d: _cholesky_inverse(chol[0]) * d[:, None] * d[None, :]
+        self._lam, self._G, self._NEE_inv, self._cov = lam, G, NEE_inv, None
+
+    def _NER_times(self, dR: np.ndarray) -> np.ndarray:
+        """N_ER Δ_R per point, shape (nE, k)."""
+        out = np.zeros(self.bE.shape)
+        for P, cols, W in self.coupling:
+            out[P] = np.einsum("pkw,pw->pk", W, dR[cols])
+        return out
+
+    def _NER_T_times(self, y: np.ndarray) -> np.ndarray:
+        """N_ERᵀ y for y of shape (nE, k), shape (nR,)."""
+        out = np.zeros(self.nR)
+        for P, cols, W in self.coupling:
+            out += np.bincount(cols.ravel(), weights=np.einsum("pkw,pk->pw", W, y[P]).ravel(), minlength=self.nR)
+        return out
 
     def step(self, lam: float = 0.0) -> np.ndarray:
         if lam != self._lam:
             self._factor(lam)
-        rhs = self.bR - np.einsum("ekr,ek->r", self.NER, np.einsum("ekl,el->ek", self._NEE_inv, self.bE))
-        dR = -self._Q @ rhs
-        dE = -np.einsum("ekl,el->ek", self._NEE_inv, self.bE + self.NER @ dR)
+        y = np.einsum("ekl,el->ek", self._NEE_inv, self.bE)
+        dR = -self._solve(self.bR - self._NER_T_times(y))
+        dE = -np.einsum("ekl,el->ek", self._NEE_inv, self.bE + self._NER_times(dR))
         dx = np.empty(self.rpos.size)
         dx[self.rpos >= 0] = dR[self.rpos[self.rpos >= 0]]
         dx[self.colE[self.freeE]] = dE[self.freeE]
@@ -355,16 +497,20 @@ class SchurSystem:
         dR = dx[self.rpos >= 0]
         dE = np.zeros(self.bE.shape)
         dE[self.freeE] = dx[self.colE[self.freeE]]
-        quad = (np.einsum("ek,ekl,el->", dE, self.NEE * self.freeE[:, :, None] * self.freeE[:, None, :], dE)
-                + 2.0 * np.einsum("ek,ekr,r->", dE, self.NER, dR) + dR @ self.NRR @ dR)
+        NEEm = self.NEE * self.freeE[:, :, None] * self.freeE[:, None, :]
+        quad = (np.einsum("ek,ekl,el->", dE, NEEm, dE) + 2.0 * float(np.sum(dE * self._NER_times(dR)))
+                + dR @ self.NRR @ dR)
         lin = float(self.bR @ dR + np.sum(self.bE * dE))
         return -2.0 * lin - float(quad)
 
     def covariance(self) -> SchurCovariance:
         if self._lam != 0.0:
             self._factor(0.0)
-        NEE_inv = self._NEE_inv * self.freeE[:, :, None] * self.freeE[:, None, :]
-        return SchurCovariance(self._Q, self._G, NEE_inv, self.rpos, self.epos)
+        if getattr(self, "_cov", None) is None:
+            NEE_inv = self._NEE_inv * self.freeE[:, :, None] * self.freeE[:, None, :]
+            G = [(P, cols, Gp * self.freeE[P][:, :, None]) for P, cols, Gp in self._G]
+            self._cov = SchurCovariance(self._inverse(), NEE_inv, G, self.rpos, self.epos)
+        return self._cov
 
 
 #: Largest problem for which a rank defect found by the reduced system is
@@ -373,13 +519,20 @@ DENSE_CHECK_LIMIT = 3000
 
 
 def linear_system(problem: Problem, labels: list[str], rcond: float, strict: bool = True):
-    """The system for the current values: Schur if the problem eliminates a set.
+    """The system for the current values: Schur if the problem eliminates a set,
+    the constrained dense system under inner constraints (:mod:`._datum`).
 
     Forming S = N_RR − N_RE N_EE⁻¹ N_ER cancels digits when the eliminated
     points are weakly observed, so a rank defect of S may be numerical only;
     for problems of moderate size the dense Jacobian then decides (and is
     used for this iteration when it finds full rank).
     """
+    if problem.datum is not None:
+        if problem.eliminated is not None:
+            raise NotImplementedError("inner constraints are implemented for the dense solver only; "
+                                      f"do not eliminate '{problem.eliminated}'")
+        from ._datum import ConstrainedDenseSystem  # imports this module
+        return ConstrainedDenseSystem(problem, labels, rcond, strict)
     if problem.eliminated is None:
         return DenseSystem(problem, labels, rcond, strict)
     try:
