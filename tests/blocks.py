@@ -39,8 +39,13 @@ def make_block(strips: int = 2, photos: int = 5, f: float = 0.153, fmt: float = 
     ys = np.linspace(-half, (strips - 1) * gap + half, spacing_px * strips + 1)
     pts = np.array([[x, y, rng.normal(0, 20.0)] for x in xs for y in ys])
     io = np.array([[0.0, 0.0, f]])
-    P, Q = np.meshgrid(np.arange(len(st)), np.arange(len(pts)), indexing="ij")
-    P, Q = P.ravel(), Q.ravel()
+    # Candidate photo–point pairs within the footprint radius (plus margin for
+    # tilt and relief), not all pairs: a 1000-photo block has 10⁷ of those.
+    from scipy.spatial import cKDTree
+    radius = 0.8 * fmt * scale
+    near = cKDTree(st[:, :2]).query_ball_point(pts[:, :2], radius)
+    Q = np.repeat(np.arange(len(pts)), [len(v) for v in near])
+    P = np.concatenate([np.asarray(v, dtype=int) for v in near]) if len(Q) else np.zeros(0, int)
     xy, *_ = collinearity(st[P], pts[Q], np.repeat(io, len(P), axis=0))
     seen = np.all(np.abs(xy) < fmt / 2, axis=1)
     P, Q, xy = P[seen], Q[seen], xy[seen]

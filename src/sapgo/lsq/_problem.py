@@ -10,11 +10,14 @@ arrays so that a group's model is evaluated once, vectorised over its members.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
 from ..errors import InputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ._datum import InnerConstraints
 
 #: A group's model: given, for every set the group uses, the gathered block
 #: values (shape ``(n, k_s)``), return the predicted observations ``(n, m)`` and
@@ -173,6 +176,8 @@ class Problem:
         self.groups: list[ObservationGroup] = []
         #: Name of the parameter set eliminated by Schur reduction, if any.
         self.eliminated: str | None = None
+        #: Inner constraints (free-network datum), if any; see :meth:`set_inner_constraints`.
+        self.datum: "InnerConstraints | None" = None
 
     # -- building -----------------------------------------------------------
     def add_parameters(self, name: str, values: np.ndarray, *, ids: Sequence[str] | None = None,
@@ -246,6 +251,60 @@ class Problem:
             uses=[(set_name, index)], model=identity,
             ids=list(ids) if ids is not None else [ps.ids[i] for i in index],
             components=tuple(ps.components[j] for j in comp)))
+
+    def set_inner_constraints(self, set_name: str, *, components: Sequence[int] | None = None,
+                              points: Sequence[int] | Sequence[str] | None = None,
+                              translation: bool | Sequence[int] = True,
+                              rotation: bool | Sequence[int] = True, scale: bool = False,
+                              reference: np.ndarray | None = None) -> "InnerConstraints":
+        """Define the datum by inner constraints (a free network, minimum trace).
+
+        The adjusted coordinates of the datum points are those, among all
+        least-squares solutions, closest to the reference coordinates (by
+        default the values at the time of this call: the approximations), and
+        the covariance is the minimum-trace one over the datum points. See
+        :mod:`sapgo.lsq._datum`. The redundancy grows by the number of
+        constraints. Dense solver only (not with an eliminated set).
+
+        Parameters
+        ----------
+        set_name : str
+            The point set.
+        components : sequence of int, optional
+            Coordinate components of the blocks, in axis order (default the
+            first min(size, 3)): ``(0,)`` for heights, ``(0, 1)`` for plane
+            X, Y, ``(0, 1, 2)`` for X, Y, Z.
+        points : sequence of int or str, optional
+            Datum points, by block index or id (default all blocks).
+        translation : bool or sequence of int
+            Axes (positions within ``components``) of the translation defect;
+            True: all.
+        rotation : bool or sequence of int
+            Rotation defect: True is the rotation about the vertical in 2-D and
+            all three in 3-D; or axes among 0, 1, 2 (X, Y, Z), e.g. ``(2,)``
+            for a 3-D network whose zenith angles fix the vertical; none for
+            1-D.
+        scale : bool
+            Whether the scale is undetermined (no distances observed).
+        reference : ndarray, shape (n_points, len(components)), optional
+            Reference coordinates (default the current values).
+
+        Raises
+        ------
+        ValueError
+            For an unknown set, components or points. Whether the constraints
+            are the network's datum defect is checked when solving.
+        """
+        from ._datum import make_inner_constraints
+
+        self.datum = make_inner_constraints(self, set_name, components=components, points=points,
+                                            translation=translation, rotation=rotation, scale=scale,
+                                            reference=reference)
+        return self.datum
+
+    def n_constraints(self) -> int:
+        """Number of datum constraints (0 without inner constraints)."""
+        return 0 if self.datum is None else self.datum.n_constraints
 
     # -- the unknown vector -------------------------------------------------
     def unknown_index(self) -> dict[str, np.ndarray]:

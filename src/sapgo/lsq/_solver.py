@@ -253,7 +253,8 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     if not system.finite:
         raise SapgoError("the residuals or the Jacobian are not finite at the initial values")
     n, p = problem.n_observations(), problem.n_unknowns()
-    redundancy = n - p
+    # Inner (datum) constraints add one condition each.
+    redundancy = n - p + problem.n_constraints()
     s0 = problem.sigma0
 
     def m0_of(cost: float) -> float:
