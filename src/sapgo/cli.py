@@ -6,6 +6,8 @@ Every command has a Python twin:
 ``sapgo threed``            :func:`sapgo.io.threed_project.run_threed_project`
 ``sapgo threed-simulate``   :func:`sapgo.io.threed_simulation_project.run_threed_simulation`
 ``sapgo surface``           :func:`sapgo.threed.surface_orientation`
+``sapgo network``           :func:`sapgo.io.krumm.krumm_problem` and :func:`sapgo.lsq.solve`
+``sapgo adjust``            :func:`sapgo.io.bundle_project.run_bundle_project`
 ==========================  ===================================================
 
 Errors in the input print one line naming file, line and field, and exit
@@ -92,6 +94,32 @@ def _cmd_surface(args: argparse.Namespace) -> int:
     return _finish(args, report, to_json(summary), {})
 
 
+def _cmd_adjust(args: argparse.Namespace) -> int:
+    from .io.bundle_project import load_bundle_project, run_bundle_project
+    from .io.bundle_report import bundle_csv_tables, bundle_summary, bundle_text_report, to_json
+
+    project = load_bundle_project(args.project)
+    overrides = {"scale": "a priori"} if args.a_priori else {}
+    result = run_bundle_project(project, **overrides)
+    summary = bundle_summary(project, result)
+    report = bundle_text_report(summary, corrections=args.corrections)
+    tables = {"report.txt": report, **bundle_csv_tables(summary, result, project)}
+    return _finish(args, report, to_json(summary), tables)
+
+
+def _cmd_network(args: argparse.Namespace) -> int:
+    from .io.krumm import krumm_problem, read_krumm
+    from .io.network_report import network_summary, network_text_report
+    from .io.threed_report import to_json
+    from .lsq import solve
+
+    net = read_krumm(args.file)
+    res = solve(krumm_problem(net), max_iterations=args.max_iterations)
+    summary = network_summary(net, res)
+    report = network_text_report(summary)
+    return _finish(args, report, to_json(summary), {"report.txt": report})
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sapgo", description="Adjustment of photogrammetric and geodetic "
                                 "observations with honest accuracy analysis.")
@@ -133,6 +161,26 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", metavar="PATH")
     f.add_argument("--quiet", action="store_true")
     f.set_defaults(func=_cmd_surface)
+
+    a = sub.add_parser("adjust", help="SAPGO-A: simultaneous adjustment of photogrammetric and geodetic "
+                       "observations (bundle block adjustment with error analysis)")
+    a.add_argument("project", help="SAPGO-A project file (TOML naming CSV tables)")
+    a.add_argument("--out", metavar="DIR", help="write report.txt and CSV tables into DIR")
+    a.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    a.add_argument("--corrections", action="store_true",
+                   help="print every parameter's correction in every iteration")
+    a.add_argument("--a-priori", action="store_true", help="report σ from the stated σ alone (σ0²N⁻¹ with the "
+                   "predefined σ0) instead of scaled by the computed σ0")
+    a.add_argument("--quiet", action="store_true", help="do not print the report")
+    a.set_defaults(func=_cmd_adjust)
+    k = sub.add_parser("network", help="adjust a geodetic network given in the Krumm format "
+                       "(distances, angles, directions, azimuths, heights; fixed or free datum)")
+    k.add_argument("file", help="network file (Krumm format, as used by GNU Gama's krumm2gama-local)")
+    k.add_argument("--max-iterations", type=int, default=50)
+    k.add_argument("--out", metavar="DIR", help="write report.txt into DIR")
+    k.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    k.add_argument("--quiet", action="store_true")
+    k.set_defaults(func=_cmd_network)
     return p
 
 

@@ -56,3 +56,31 @@ class RankDeficiencyError(SapgoError):
     def __init__(self, message: str, null_space: list[list[tuple[str, float]]]) -> None:
         super().__init__(message)
         self.null_space = null_space
+
+
+class DatumError(RankDeficiencyError):
+    """A rank defect of a photogrammetric block, explained.
+
+    Raised by :func:`sapgo.bundle.adjust` in place of the engine's
+    :class:`RankDeficiencyError`: each undetermined direction is projected
+    onto the seven similarity transformations of the whole block (three
+    translations, three rotations, scale), so that a missing datum is named as
+    such; the directions that are not a change of datum are named by the
+    parameters they move.
+
+    Attributes
+    ----------
+    free : list of str
+        The free datum directions in words, e.g. ``"translation X"``,
+        ``"rotation about the line through points 3 and 7"``, ``"scale"``.
+    undetermined : list of str
+        Other undetermined directions, by the photos, points and cameras they
+        involve, e.g. ``"point 17 (X, Y, Z; seen on 1 photo)"``.
+    null_space : list
+        As in :class:`RankDeficiencyError`, from the engine.
+    """
+
+    def __init__(self, message: str, null_space: list, free: list[str], undetermined: list[str]) -> None:
+        super().__init__(message, null_space)
+        self.free = free
+        self.undetermined = undetermined

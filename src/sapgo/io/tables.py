@@ -25,13 +25,16 @@ class Table:
         Header names, stripped.
     rows : list of dict of str to str
     lines : list of int
-        Line number (1 = header) of every row, for error messages.
+        Line number (1 = first line of the file) of every row, for error messages.
+    header_line : int
+        Line number of the header (after any ``#`` comment lines).
     """
 
     path: Path
     columns: list[str]
     rows: list[dict[str, str]]
     lines: list[int]
+    header_line: int = 1
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -69,7 +72,7 @@ class Table:
             present = col in self.columns
             if not present and default is None:
                 raise InputError(f"missing column '{col}' (columns are: {', '.join(self.columns)})",
-                                 file=str(self.path), line=1, field=col)
+                                 file=str(self.path), line=self.header_line, field=col)
             for i, row in enumerate(self.rows):
                 text = row.get(col, "") if present else ""
                 if text == "":
@@ -170,4 +173,4 @@ def read_table(path: str | Path, required: Sequence[str] = ()) -> Table:
         if col not in header:
             raise InputError(f"missing column '{col}' (columns are: {', '.join(header)})",
                              file=str(path), line=header_line, field=col)
-    return Table(path, header, rows, lines)
+    return Table(path, header, rows, lines, header_line)

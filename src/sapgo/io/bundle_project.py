@@ -1,0 +1,623 @@
+"""SAPGO-A project files: a TOML manifest naming CSV tables.
+
+Example (``examples/block/project.toml``)::
+
+    title = "Two strips of four photos"
+
+    [units]
+    image = "mm"            # image coordinates, x_p, y_p, f
+    image_sigma = "um"      # σ of image coordinates, and σ0 (default: units.image)
+    ground = "m"            # ground coordinates, station positions, ranges and their σ
+    angles = "deg"          # ω, φ, κ of photos and attitudes
+    angle_sigma = "arcsec"  # σ of attitudes (default: units.angles)
+
+    [adjustment]            # all optional
+    sigma0 = 5.0            # a priori σ0, units.image_sigma (default: σx of the first image point)
+    scale = "a posteriori"  # or "a priori"
+    max_iterations = 50
+    sigma0_rtol = 0.01
+    correction_tol = 0.001
+    method = "gauss-newton" # or "levenberg-marquardt"
+
+    [cameras.rc30]          # one table per camera; the id is the key
+    x_p = 0.0
+    y_p = 0.0
+    f = 153.0
+    # fixed (default), or sigma = [sx_p, sy_p, sf] (weighted), or free = true
+
+    [photos]
+    file = "photos.csv"     # photo, [camera], X_c, Y_c, Z_c, omega, phi, kappa, [fixed]
+    fixed = ["1"]           # photos whose six elements are held fixed
+
+    [points]
+    file = "points.csv"     # point, [role], X, Y, Z, [sX, sY, sZ], [rXY, rXZ, rYZ]
+    sigma = [0.05, 0.05, 0.05]  # default σ of control coordinates; or fixed = true
+    check_sigma = [0.01, 0.01, 0.01]  # optional: σ of the known check coordinates
+    # A row's own sX, sY, sZ (and rXY, rXZ, rYZ) take precedence; pass points
+    # may leave X, Y, Z empty (approximated by intersection).
+
+    [image_coordinates]
+    file = "image.csv"      # photo, point, x, y, [sx, sy], [rxy]
+    sigma = [5.0, 5.0]      # default σ, units.image_sigma
+
+    [station_positions]     # optional: tracking
+    file = "stations.csv"   # photo, X_c, Y_c, Z_c, [sX, sY, sZ], [rXY, rXZ, rYZ]
+    sigma = [1.0, 1.0, 1.0]
+
+    [attitudes]             # optional: stellar camera
+    file = "attitudes.csv"  # photo, omega, phi, kappa, [somega, sphi, skappa], [r_omega_phi, r_omega_kappa, r_phi_kappa]
+    sigma = [10.0, 20.0, 10.0]
+
+    [ranges]                # optional: laser altimeter
+    file = "ranges.csv"     # photo, point, range, [s]
+    sigma = 0.5
+
+    [check_points]          # optional: check points in a table of their own
+    file = "check.csv"      # point, X, Y, Z, [sX, sY, sZ], [rXY, rXZ, rYZ]
+
+    [surface]               # optional: distances, angles, azimuths, height differences on the ground
+    file = "surface.csv"    # kind, [at], from, to, value, [s]
+    sigma = { distance = 0.02, azimuth = 5.0, horizontal_angle = 3.0 }   # default σ per kind
+
+In the surface table, ``kind`` is ``distance`` (horizontal), ``slope_distance``,
+``azimuth`` (grid, clockwise from +Y), ``horizontal_angle`` (at ``at``,
+clockwise from ``from`` to ``to``) or ``height_difference`` (Z_to − Z_from);
+lengths and their σ in ``units.ground``, angles in ``units.angles`` and their
+σ in ``units.angle_sigma``.
+
+Every bad input raises :class:`sapgo.errors.InputError` naming the file, the
+line and the field.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..bundle import (SURFACE_KINDS, AttitudePriors, BlockInput, BundleResult, Camera, ImageObservations, Photo,
+                      Point, Ranges, StationPriors, SurfaceObservations, adjust)
+from ..bundle._input import EO_COMPONENTS, ROLES
+from ..errors import DatumError, InputError
+from .tables import Table, read_table
+from .threed_project import _check_keys, _number, _section, _unit
+from .units import angle_factor, length_factor
+
+_TOP_KEYS = {"title", "units", "adjustment", "cameras", "photos", "points", "image_coordinates",
+             "station_positions", "attitudes", "ranges", "check_points", "surface"}
+_FIXED_WORDS = {"": (), "no": (), "none": (), "false": (), "all": EO_COMPONENTS, "yes": EO_COMPONENTS,
+                "true": EO_COMPONENTS, "position": EO_COMPONENTS[:3], "attitude": EO_COMPONENTS[3:]}
+_FIXED_ALIASES = {"X": "X_c", "Y": "Y_c", "Z": "Z_c", "ω": "omega", "φ": "phi", "κ": "kappa"}
+
+
+@dataclass
+class BundleProject:
+    """A SAPGO-A project, read, checked and converted to SI units.
+
+    Attributes
+    ----------
+    path : Path
+    title : str
+    units : dict with keys image, image_sigma, ground, angles, angle_sigma
+    block : BlockInput
+    options : dict
+        Keyword arguments of :func:`sapgo.bundle.adjust`.
+    files : dict of str to Path
+        The tables read, by section.
+    """
+
+    path: Path
+    title: str
+    units: dict[str, str]
+    block: BlockInput
+    options: dict[str, Any] = field(default_factory=dict)
+    files: dict[str, Path] = field(default_factory=dict)
+
+    @property
+    def image_factor(self) -> float:
+        return length_factor(self.units["image"])
+
+    @property
+    def image_sigma_factor(self) -> float:
+        return length_factor(self.units["image_sigma"])
+
+    @property
+    def ground_factor(self) -> float:
+        return length_factor(self.units["ground"])
+
+    @property
+    def angle_factor(self) -> float:
+        return angle_factor(self.units["angles"])
+
+    @property
+    def angle_sigma_factor(self) -> float:
+        return angle_factor(self.units["angle_sigma"])
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read project: {exc.strerror}", file=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte {exc.start})", file=str(path)) from None
+    except tomllib.TOMLDecodeError as exc:
+        at = re.search(r"\(at line (\d+), column \d+\)$", str(exc))
+        raise InputError(f"not valid TOML: {exc}", file=str(path), line=int(at[1]) if at else None) from None
+    unknown = set(doc) - _TOP_KEYS
+    if unknown:
+        raise InputError(f"unknown key(s) {sorted(unknown)}; expected {sorted(_TOP_KEYS)}", file=str(path))
+    return doc
+
+
+def _sigmas(value: Any, k: int, path: Path, where: str) -> list[float] | None:
+    """A default σ: one number (for all k components) or a list of k."""
+    if value is None:
+        return None
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value] * k
+    if not isinstance(value, list) or len(value) != k:
+        raise InputError(f"expected one σ or a list of {k}, got {value!r}", file=str(path), field=where)
+    return [_number(v, path, where, positive=True) for v in value]
+
+
+def _table(sec: dict, path: Path, name: str, required: tuple[str, ...]) -> Table:
+    if "file" not in sec or not isinstance(sec["file"], str):
+        raise InputError('needs file = "TABLE.csv"', file=str(path), field=f"{name}.file")
+    return read_table(path.parent / sec["file"], required=required)
+
+
+def _row_covariances(t: Table, rows: list[int], sig_cols: tuple[str, ...], corr_cols: tuple[str, ...],
+                     default: list[float] | None, scale: float, fallback: str | None = None
+                     ) -> list[np.ndarray | None]:
+    """Covariance of each listed row [SI²] from σ columns (empty cells take the
+    default σ) and correlation columns; None where a row has no σ and there is
+    no default. ``fallback`` words the error when neither is given (None: a
+    row without σ is allowed and gets None)."""
+    m = len(sig_cols)
+    pairs = [(a, b) for a in range(m) for b in range(a + 1, m)]
+    out: list[np.ndarray | None] = []
+    for i in rows:
+        row = t.rows[i]
+        cells = [row.get(c, "") if t.has(c) else "" for c in sig_cols]
+        if all(c == "" for c in cells) and default is None:
+            if fallback is not None:
+                missing = next((c for c in sig_cols if not t.has(c)), None)
+                if missing is not None:
+                    raise InputError(f"missing column '{missing}' ({fallback})", file=str(t.path),
+                                     line=t.header_line, field=missing)
+                raise t.error(i, sig_cols[0], f"empty cell ({fallback})")
+            out.append(None)
+            continue
+        sig = np.empty(m)
+        for j, (col, text) in enumerate(zip(sig_cols, cells)):
+            if text == "":
+                if default is None:
+                    raise t.error(i, col, "empty cell; a standard error was expected")
+                sig[j] = default[j]
+                continue
+            try:
+                v = float(text)
+            except ValueError:
+                raise t.error(i, col, f"'{text}' is not a number") from None
+            if not np.isfinite(v):
+                raise t.error(i, col, f"'{text}' is not a finite number")
+            if not v > 0:
+                raise t.error(i, col, f"{text} is not > 0 (a standard error must be positive)")
+            sig[j] = v
+        sig = sig * scale
+        with np.errstate(over="ignore", under="ignore"):
+            var = sig * sig
+        if not np.all(np.isfinite(var) & (var > 0)):
+            j = int(np.flatnonzero(~(np.isfinite(var) & (var > 0)))[0])
+            raise t.error(i, sig_cols[j], f"{sig[j] / scale:g} is too small or too large for a standard error")
+        R = np.eye(m)
+        for k, (a, b) in enumerate(pairs):
+            col = corr_cols[k]
+            text = row.get(col, "") if t.has(col) else ""
+            if text == "":
+                continue
+            try:
+                r = float(text)
+            except ValueError:
+                raise t.error(i, col, f"'{text}' is not a number") from None
+            if not (np.isfinite(r) and -1.0 <= r <= 1.0):
+                raise t.error(i, col, f"{text} is outside [-1, 1]")
+            R[a, b] = R[b, a] = r
+        if np.linalg.eigvalsh(R).min() <= 1e-12:
+            raise t.error(i, ",".join(corr_cols), f"correlations {[float(R[a, b]) for a, b in pairs]} make the "
+                          "covariance not positive definite")
+        out.append(sig[:, None] * R * sig[None, :])
+    return out
+
+
+def _lookup(t: Table, i: int, column: str, known: dict[str, int], what: str, where: str) -> str:
+    v = t.rows[i].get(column, "")
+    if v == "":
+        raise t.error(i, column, f"empty {what} id")
+    if v not in known:
+        raise t.error(i, column, f"unknown {what} id '{v}': not in {where}")
+    return v
+
+
+def _read_units(doc: dict, path: Path) -> dict[str, str]:
+    sec = _section(doc, "units", path, required=False)
+    _check_keys(sec, {"image", "image_sigma", "ground", "angles", "angle_sigma"}, path, "units")
+    units = {"image": sec.get("image", "mm"), "ground": sec.get("ground", "m"), "angles": sec.get("angles", "deg")}
+    units["image_sigma"] = sec.get("image_sigma", units["image"])
+    units["angle_sigma"] = sec.get("angle_sigma", units["angles"])
+    for k in ("image", "image_sigma", "ground"):
+        _unit(length_factor, units[k], path, f"units.{k}")
+    for k in ("angles", "angle_sigma"):
+        _unit(angle_factor, units[k], path, f"units.{k}")
+    return {k: units[k] for k in ("image", "image_sigma", "ground", "angles", "angle_sigma")}
+
+
+def _read_adjustment(doc: dict, path: Path, fs: float) -> tuple[float | None, dict[str, Any]]:
+    sec = _section(doc, "adjustment", path, required=False)
+    _check_keys(sec, {"sigma0", "scale", "max_iterations", "sigma0_rtol", "correction_tol", "method"}, path,
+                "adjustment")
+    sigma0 = _number(sec["sigma0"], path, "adjustment.sigma0", positive=True) * fs if "sigma0" in sec else None
+    options: dict[str, Any] = {}
+    if "scale" in sec:
+        if sec["scale"] not in ("a posteriori", "a priori"):
+            raise InputError('expected "a posteriori" or "a priori"', file=str(path), field="adjustment.scale")
+        options["scale"] = sec["scale"]
+    if "max_iterations" in sec:
+        mi = sec["max_iterations"]
+        if not isinstance(mi, int) or isinstance(mi, bool) or mi < 1:
+            raise InputError(f"expected a positive integer, got {mi!r}", file=str(path),
+                             field="adjustment.max_iterations")
+        options["max_iterations"] = mi
+    for key in ("sigma0_rtol", "correction_tol"):
+        if key in sec:
+            options[key] = _number(sec[key], path, f"adjustment.{key}", positive=True)
+    if "method" in sec:
+        if sec["method"] not in ("gauss-newton", "levenberg-marquardt"):
+            raise InputError('expected "gauss-newton" or "levenberg-marquardt"', file=str(path),
+                             field="adjustment.method")
+        options["method"] = sec["method"]
+    return sigma0, options
+
+
+def _read_cameras(doc: dict, path: Path, fi: float) -> list[Camera]:
+    sec = _section(doc, "cameras", path)
+    if not sec:
+        raise InputError("no camera: give [cameras.ID] with x_p, y_p and f", file=str(path), field="cameras")
+    cams = []
+    for cid, c in sec.items():
+        where = f"cameras.{cid}"
+        if not isinstance(c, dict):
+            raise InputError("expected a table with x_p, y_p, f", file=str(path), field=where)
+        _check_keys(c, {"x_p", "y_p", "f", "sigma", "free", "fixed"}, path, where)
+        vals = []
+        for k in ("x_p", "y_p", "f"):
+            if k not in c:
+                raise InputError(f"missing {k}", file=str(path), field=f"{where}.{k}")
+            vals.append(_number(c[k], path, f"{where}.{k}") * fi)
+        if vals[2] == 0:
+            raise InputError("the focal length must not be zero", file=str(path), field=f"{where}.f")
+        for k in ("free", "fixed"):
+            if k in c and not isinstance(c[k], bool):
+                raise InputError(f"expected true or false, got {c[k]!r}", file=str(path), field=f"{where}.{k}")
+        modes = [m for m, on in (("free", c.get("free", False)), ("weighted", "sigma" in c),
+                                 ("fixed", c.get("fixed", False))) if on]
+        if len(modes) > 1:
+            raise InputError(f"a camera is fixed, weighted (sigma) or free, not {' and '.join(modes)}",
+                             file=str(path), field=where)
+        mode = modes[0] if modes else "fixed"
+        cov = None
+        if mode == "weighted":
+            cov = np.diag((np.array(_sigmas(c["sigma"], 3, path, f"{where}.sigma")) * fi) ** 2)
+        cams.append(Camera(str(cid), vals, mode, cov))
+    return cams
+
+
+def _read_photos(doc: dict, path: Path, cams: list[Camera], fg: float, fa: float) -> tuple[Table, list[Photo]]:
+    sec = _section(doc, "photos", path)
+    _check_keys(sec, {"file", "fixed"}, path, "photos")
+    t = _table(sec, path, "photos", ("photo", "X_c", "Y_c", "Z_c", "omega", "phi", "kappa"))
+    ids = t.ids("photo")
+    eo = t.numbers(EO_COMPONENTS)
+    eo[:, :3] *= fg
+    eo[:, 3:] *= fa
+    fixed_all = sec.get("fixed", [])
+    if not isinstance(fixed_all, list) or not all(isinstance(x, (str, int)) and not isinstance(x, bool)
+                                                  for x in fixed_all):
+        raise InputError(f"expected a list of photo ids, got {fixed_all!r}", file=str(path), field="photos.fixed")
+    fixed_all = {str(x) for x in fixed_all}
+    unknown = fixed_all - set(ids)
+    if unknown:
+        raise InputError(f"unknown photo id(s) {sorted(unknown)}: not in {t.path}", file=str(path),
+                         field="photos.fixed")
+    cam_ids = {c.id: k for k, c in enumerate(cams)}
+    if not t.has("camera") and len(cams) > 1:
+        raise InputError(f"missing column 'camera': the project has {len(cams)} cameras (columns are: "
+                         f"{', '.join(t.columns)})", file=str(t.path), line=t.header_line, field="camera")
+    photos = []
+    for i, pid in enumerate(ids):
+        cam = _lookup(t, i, "camera", cam_ids, "camera", f"[cameras] of {path}") if t.has("camera") else cams[0].id
+        fx = np.zeros(6, dtype=bool)
+        if pid in fixed_all:
+            fx[:] = True
+        if t.has("fixed"):
+            text = t.rows[i]["fixed"]
+            words = _FIXED_WORDS.get(text.lower())
+            if words is None:
+                words = []
+                for w in re.split(r"[\s;|/+]+", text.strip()):
+                    w = _FIXED_ALIASES.get(w, w)
+                    if w not in EO_COMPONENTS:
+                        raise t.error(i, "fixed", f"'{text}' is not a list of components; expected 'all', "
+                                      f"'none', 'position', 'attitude' or names among {', '.join(EO_COMPONENTS)}")
+                    words.append(w)
+            for w in words:
+                fx[EO_COMPONENTS.index(w)] = True
+        photos.append(Photo(pid, cam, eo[i], fx))
+    return t, photos
+
+
+def _read_points(doc: dict, path: Path, fg: float) -> tuple[Table, list[Point], dict[str, int]]:
+    sec = _section(doc, "points", path)
+    _check_keys(sec, {"file", "sigma", "fixed", "check_sigma"}, path, "points")
+    t = _table(sec, path, "points", ("point", "X", "Y", "Z"))
+    ids = t.ids("point")
+    fixed = sec.get("fixed", False)
+    if not isinstance(fixed, bool):
+        raise InputError(f"expected true or false, got {fixed!r}", file=str(path), field="points.fixed")
+    sigma = _sigmas(sec.get("sigma"), 3, path, "points.sigma")
+    if fixed and sigma is not None:
+        raise InputError("control points are either fixed or weighted by a default sigma, not both",
+                         file=str(path), field="points.fixed")
+    check_sigma = _sigmas(sec.get("check_sigma"), 3, path, "points.check_sigma")
+    roles = []
+    for i in range(len(t)):
+        role = t.rows[i].get("role", "").lower() if t.has("role") else ""
+        role = role or "pass"
+        if role not in ROLES:
+            raise t.error(i, "role", f"'{role}' is not a role; expected one of {', '.join(ROLES)}")
+        roles.append(role)
+    xyz = np.full((len(t), 3), np.nan)
+    for i, role in enumerate(roles):
+        cells = [t.rows[i][c] for c in ("X", "Y", "Z")]
+        if role == "pass" and all(c == "" for c in cells):
+            continue                                   # approximated by intersection
+        for j, c in enumerate(("X", "Y", "Z")):
+            if cells[j] == "":
+                raise t.error(i, c, "empty cell; a number was expected" + (
+                    " (leave X, Y and Z all empty to have a pass point intersected)" if role == "pass" else ""))
+        xyz[i] = _row_numbers(t, i, ("X", "Y", "Z"))
+    xyz *= fg
+    ctrl = [i for i, r in enumerate(roles) if r == "control"]
+    chk = [i for i, r in enumerate(roles) if r == "check"]
+    why = "give the control σ (sigma = [sX, sY, sZ] in [points], or columns sX, sY, sZ) or fixed = true"
+    ccov = _row_covariances(t, ctrl, ("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"), sigma, fg,
+                            fallback=None if fixed else why)
+    kcov = _row_covariances(t, chk, ("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"), check_sigma, fg)
+    cov: dict[int, np.ndarray | None] = dict(zip(ctrl, ccov)) | dict(zip(chk, kcov))
+    points = [Point(pid, None if np.isnan(xyz[i, 0]) else xyz[i], roles[i], cov.get(i)) for i, pid in enumerate(ids)]
+    return t, points, {pid: i for i, pid in enumerate(ids)}
+
+
+def _row_numbers(t: Table, i: int, cols: tuple[str, ...]) -> np.ndarray:
+    out = np.empty(len(cols))
+    for j, c in enumerate(cols):
+        text = t.rows[i][c]
+        try:
+            v = float(text)
+        except ValueError:
+            raise t.error(i, c, f"'{text}' is not a number") from None
+        if not np.isfinite(v):
+            raise t.error(i, c, f"'{text}' is not a finite number")
+        out[j] = v
+    return out
+
+
+def _read_check_table(doc: dict, path: Path, fg: float, points: list[Point], pt_line: dict[str, int],
+                      pt_table: Table) -> Table | None:
+    sec = _section(doc, "check_points", path, required=False)
+    if not sec:
+        return None
+    _check_keys(sec, {"file", "sigma"}, path, "check_points")
+    t = _table(sec, path, "check_points", ("point", "X", "Y", "Z"))
+    ids = t.ids("point")
+    xyz = t.numbers(("X", "Y", "Z")) * fg
+    cov = _row_covariances(t, list(range(len(t))), ("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"),
+                           _sigmas(sec.get("sigma"), 3, path, "check_points.sigma"), fg)
+    for i, pid in enumerate(ids):
+        if pid in pt_line:
+            raise t.error(i, "point", f"point '{pid}' is also in {pt_table.path} "
+                          f"(line {pt_table.lines[pt_line[pid]]}); a check point is listed once")
+        points.append(Point(pid, xyz[i], "check", cov[i]))
+        pt_line[pid] = -1 - i
+    return t
+
+
+def load_bundle_project(path: str | Path) -> BundleProject:
+    """Read and check a SAPGO-A project.
+
+    Raises
+    ------
+    InputError
+        For any problem in the manifest or its tables, naming file, line and
+        field: unknown or duplicate ids, an image point on a photo that does
+        not exist, a photo without image observations, non-numeric, NaN or
+        missing values and columns, σ ≤ 0, covariances not positive definite,
+        a range to an unknown point or to a check point.
+    """
+    path = Path(path)
+    doc = _read_toml(path)
+    units = _read_units(doc, path)
+    fi, fs, fg = (length_factor(units[k]) for k in ("image", "image_sigma", "ground"))
+    fa, fas = angle_factor(units["angles"]), angle_factor(units["angle_sigma"])
+    sigma0, options = _read_adjustment(doc, path, fs)
+    cams = _read_cameras(doc, path, fi)
+    pt_, photos = _read_photos(doc, path, cams, fg, fa)
+    qt, points, pt_row = _read_points(doc, path, fg)
+    ct = _read_check_table(doc, path, fg, points, pt_row, qt)
+    ph_row = {p.id: i for i, p in enumerate(photos)}
+    pt_ids = {p.id: k for k, p in enumerate(points)}
+    roles = {p.id: p.role for p in points}
+    files = {"photos": pt_.path, "points": qt.path}
+    if ct is not None:
+        files["check_points"] = ct.path
+
+    # Image coordinates.
+    isec = _section(doc, "image_coordinates", path)
+    _check_keys(isec, {"file", "sigma"}, path, "image_coordinates")
+    it = _table(isec, path, "image_coordinates", ("photo", "point", "x", "y"))
+    files["image_coordinates"] = it.path
+    isig = _sigmas(isec.get("sigma"), 2, path, "image_coordinates.sigma")
+    o_ph, o_pt, seen = [], [], {}
+    for i in range(len(it)):
+        ph = _lookup(it, i, "photo", ph_row, "photo", str(pt_.path))
+        pt = _lookup(it, i, "point", pt_ids, "point", str(qt.path) + (f" or {ct.path}" if ct is not None else ""))
+        if (ph, pt) in seen:
+            raise it.error(i, "point", f"point '{pt}' is measured twice on photo '{ph}' (first on line {seen[ph, pt]})")
+        seen[ph, pt] = it.lines[i]
+        o_ph.append(ph)
+        o_pt.append(pt)
+    xy = it.numbers(("x", "y")) * fi
+    icov = _row_covariances(it, list(range(len(it))), ("sx", "sy"), ("rxy",), isig, fs,
+                            fallback="give the image σ (sigma = [sx, sy] in [image_coordinates], or columns sx, sy)")
+    observed = set(o_ph)
+    for i, p in enumerate(photos):
+        if p.id not in observed:
+            raise pt_.error(i, "photo", f"photo '{p.id}' has no image observations in {it.path}")
+    image = ImageObservations(o_ph, o_pt, xy, np.array(icov).reshape(-1, 2, 2))
+    if sigma0 is None and len(it):
+        sigma0 = float(np.sqrt(image.covariance[0, 0, 0]))
+
+    def priors(name: str, cols: tuple[str, ...], sig_cols: tuple[str, ...], corr_cols: tuple[str, ...],
+               fv: float, fsig: float):
+        sec = _section(doc, name, path, required=False)
+        if not sec:
+            return None
+        _check_keys(sec, {"file", "sigma"}, path, name)
+        t = _table(sec, path, name, ("photo",) + cols)
+        files[name] = t.path
+        phs, first = [], {}
+        for i in range(len(t)):
+            ph = _lookup(t, i, "photo", ph_row, "photo", str(pt_.path))
+            if ph in first:
+                raise t.error(i, "photo", f"photo '{ph}' is given twice (first on line {first[ph]})")
+            first[ph] = t.lines[i]
+            phs.append(ph)
+        vals = t.numbers(cols) * fv
+        cov = _row_covariances(t, list(range(len(t))), sig_cols, corr_cols,
+                               _sigmas(sec.get("sigma"), 3, path, f"{name}.sigma"), fsig,
+                               fallback=f"give the σ (sigma = [...] in [{name}], or columns {', '.join(sig_cols)})")
+        return phs, vals, np.array(cov).reshape(-1, 3, 3)
+
+    st = priors("station_positions", ("X_c", "Y_c", "Z_c"), ("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"), fg, fg)
+    at = priors("attitudes", ("omega", "phi", "kappa"), ("somega", "sphi", "skappa"),
+                ("r_omega_phi", "r_omega_kappa", "r_phi_kappa"), fa, fas)
+
+    ranges = None
+    rsec = _section(doc, "ranges", path, required=False)
+    if rsec:
+        _check_keys(rsec, {"file", "sigma"}, path, "ranges")
+        rt = _table(rsec, path, "ranges", ("photo", "point", "range"))
+        files["ranges"] = rt.path
+        rsig = _sigmas(rsec.get("sigma"), 1, path, "ranges.sigma")
+        r_ph, r_pt = [], []
+        for i in range(len(rt)):
+            r_ph.append(_lookup(rt, i, "photo", ph_row, "photo", str(pt_.path)))
+            pt = _lookup(rt, i, "point", pt_ids, "point", str(qt.path))
+            if roles[pt] == "check":
+                raise rt.error(i, "point", f"'{pt}' is a check point; check points are not in the adjustment, "
+                               "so a range to one cannot be used")
+            r_pt.append(pt)
+        dist = rt.numbers(("range",))[:, 0] * fg
+        bad = np.flatnonzero(~(dist > 0))
+        if bad.size:
+            raise rt.error(int(bad[0]), "range", f"{rt.rows[int(bad[0])]['range']} is not > 0 (a distance must be positive)")
+        if not rt.has("s") and rsig is None:
+            raise InputError("missing column 's' (give the range σ: sigma = S in [ranges], or a column s)",
+                             file=str(rt.path), line=rt.header_line, field="s")
+        s = rt.numbers(("s",), default=rsig, positive=True)[:, 0] * fg
+        ranges = Ranges(r_ph, r_pt, dist, s)
+
+    surface = _read_surface(doc, path, files, pt_ids, roles, fg, fa, fas)
+    block = BlockInput(
+        cameras=cams, photos=photos, points=points, image=image,
+        stations=None if st is None else StationPriors(*st), attitudes=None if at is None else AttitudePriors(*at),
+        ranges=ranges, surface=surface, sigma0=sigma0)
+    return BundleProject(path=path, title=str(doc.get("title", path.stem)), units=units, block=block,
+                         options=options, files=files)
+
+
+def _read_surface(doc: dict, path: Path, files: dict[str, Path], pt_ids: dict[str, int], roles: dict[str, str],
+                  fg: float, fa: float, fas: float) -> list[SurfaceObservations]:
+    sec = _section(doc, "surface", path, required=False)
+    if not sec:
+        return []
+    _check_keys(sec, {"file", "sigma"}, path, "surface")
+    defaults = sec.get("sigma", {})
+    if not isinstance(defaults, dict):
+        raise InputError("expected a table of σ by kind, e.g. { distance = 0.02, azimuth = 5.0 }",
+                         file=str(path), field="surface.sigma")
+    for kind, v in defaults.items():
+        if kind not in SURFACE_KINDS:
+            raise InputError(f"unknown kind '{kind}'; expected one of {', '.join(SURFACE_KINDS)}",
+                             file=str(path), field=f"surface.sigma.{kind}")
+        _number(v, path, f"surface.sigma.{kind}", positive=True)
+    t = _table(sec, path, "surface", ("kind", "from", "to", "value"))
+    files["surface"] = t.path
+    by_kind: dict[str, tuple[list, list, list]] = {}
+    values = t.numbers(("value",))[:, 0]
+    for i in range(len(t)):
+        kind = t.rows[i]["kind"].lower()
+        if kind not in SURFACE_KINDS:
+            raise t.error(i, "kind", f"'{t.rows[i]['kind']}' is not a kind; expected one of {', '.join(SURFACE_KINDS)}")
+        angle = kind in ("azimuth", "horizontal_angle")
+        cols = SURFACE_KINDS[kind]
+        pts = []
+        for c in cols:
+            if not t.has(c):
+                raise t.error(i, c, f"a {kind} needs the column '{c}'")
+            pt = _lookup(t, i, c, pt_ids, "point", "the points")
+            if roles[pt] == "check":
+                raise t.error(i, c, f"'{pt}' is a check point; check points are not in the adjustment")
+            if pt in pts:
+                raise t.error(i, c, f"point '{pt}' is named twice in one {kind}")
+            pts.append(pt)
+        text = t.rows[i].get("s", "") if t.has("s") else ""
+        if text == "":
+            if kind not in defaults:
+                raise t.error(i, "s", f"no σ: give a column s or a default sigma.{kind} in [surface]")
+            sig = float(defaults[kind])
+        else:
+            try:
+                sig = float(text)
+            except ValueError:
+                raise t.error(i, "s", f"'{text}' is not a number") from None
+            if not (np.isfinite(sig) and sig > 0):
+                raise t.error(i, "s", f"{text} is not > 0 (a standard error must be positive)")
+        if kind in ("distance", "slope_distance") and not values[i] > 0:
+            raise t.error(i, "value", f"{t.rows[i]['value']} is not > 0 (a distance must be positive)")
+        entry = by_kind.setdefault(kind, ([], [], []))
+        entry[0].append(tuple(pts))
+        entry[1].append(values[i] * (fa if angle else fg))
+        entry[2].append(sig * (fas if angle else fg))
+    return [SurfaceObservations(k, p, np.array(v), np.array(sg)) for k, (p, v, sg) in by_kind.items()]
+
+
+def run_bundle_project(project: BundleProject | str | Path, **overrides: Any) -> BundleResult:
+    """Adjust a SAPGO-A project: the Python twin of ``sapgo adjust PROJECT``.
+
+    ``overrides`` are keyword arguments of :func:`sapgo.bundle.adjust`
+    (``scale``, ``method``, ``max_iterations``, ``sigma0_rtol``, ``correction_tol``).
+    A singular block raises :class:`sapgo.errors.DatumError` with the project
+    named.
+    """
+    if not isinstance(project, BundleProject):
+        project = load_bundle_project(project)
+    try:
+        return adjust(project.block, **{**project.options, **overrides})
+    except DatumError as exc:
+        raise DatumError(f"{project.path}: {exc}", exc.null_space, exc.free, exc.undetermined) from None
