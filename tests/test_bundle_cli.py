@@ -393,3 +393,22 @@ def test_surface_bad_input(tmp_path, capsys, old, new, line, fld, says):
     for s_ in says:
         assert s_ in err, err
     assert not out.exists() and not js.exists()
+
+
+def test_misspelt_sigma_column_is_an_error(tmp_path, capsys):
+    """A σ column the table does not know must not fall back to the defaults."""
+    src = Path(__file__).resolve().parents[1] / "examples" / "block"
+    for f in src.iterdir():
+        if f.is_file():
+            shutil.copy(f, tmp_path)
+    st = tmp_path / "stations.csv"
+    lines = st.read_text().splitlines()
+    header = next(i for i, l in enumerate(lines) if not l.startswith("#"))
+    lines[header] += ",sXc"
+    for i in range(header + 1, len(lines)):
+        lines[i] += ",0.001"
+    st.write_text("\n".join(lines) + "\n")
+    assert main(["adjust", str(tmp_path / "project.toml"), "--json", str(tmp_path / "o.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"stations.csv:{header + 1}" in err and "'sXc'" in err
+    assert not (tmp_path / "o.json").exists()

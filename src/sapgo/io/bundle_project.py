@@ -165,10 +165,21 @@ def _sigmas(value: Any, k: int, path: Path, where: str) -> list[float] | None:
     return [_number(v, path, where, positive=True) for v in value]
 
 
-def _table(sec: dict, path: Path, name: str, required: tuple[str, ...]) -> Table:
+_SIG3 = ("sX", "sY", "sZ")
+_COR3 = ("rXY", "rXZ", "rYZ")
+
+
+def _table(sec: dict, path: Path, name: str, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> Table:
     if "file" not in sec or not isinstance(sec["file"], str):
         raise InputError('needs file = "TABLE.csv"', file=str(path), field=f"{name}.file")
-    return read_table(path.parent / sec["file"], required=required)
+    t = read_table(path.parent / sec["file"], required=required)
+    # A misspelt σ or correlation column would otherwise fall back to the
+    # defaults without a word.
+    unknown = [c for c in t.columns if c not in required and c not in optional]
+    if unknown:
+        raise InputError(f"unknown column '{unknown[0]}'; the columns of a {name} table are "
+                         f"{', '.join(required + optional)}", file=str(t.path), line=t.header_line, field=unknown[0])
+    return t
 
 
 def _row_covariances(t: Table, rows: list[int], sig_cols: tuple[str, ...], corr_cols: tuple[str, ...],
@@ -320,7 +331,7 @@ def _read_cameras(doc: dict, path: Path, fi: float) -> list[Camera]:
 def _read_photos(doc: dict, path: Path, cams: list[Camera], fg: float, fa: float) -> tuple[Table, list[Photo]]:
     sec = _section(doc, "photos", path)
     _check_keys(sec, {"file", "fixed"}, path, "photos")
-    t = _table(sec, path, "photos", ("photo", "X_c", "Y_c", "Z_c", "omega", "phi", "kappa"))
+    t = _table(sec, path, "photos", ("photo", "X_c", "Y_c", "Z_c", "omega", "phi", "kappa"), ("camera", "fixed"))
     ids = t.ids("photo")
     eo = t.numbers(EO_COMPONENTS)
     eo[:, :3] *= fg
@@ -364,7 +375,7 @@ def _read_photos(doc: dict, path: Path, cams: list[Camera], fg: float, fa: float
 def _read_points(doc: dict, path: Path, fg: float) -> tuple[Table, list[Point], dict[str, int]]:
     sec = _section(doc, "points", path)
     _check_keys(sec, {"file", "sigma", "fixed", "check_sigma"}, path, "points")
-    t = _table(sec, path, "points", ("point", "X", "Y", "Z"))
+    t = _table(sec, path, "points", ("point", "X", "Y", "Z"), ("role",) + _SIG3 + _COR3)
     ids = t.ids("point")
     fixed = sec.get("fixed", False)
     if not isinstance(fixed, bool):
@@ -423,7 +434,7 @@ def _read_check_table(doc: dict, path: Path, fg: float, points: list[Point], pt_
     if not sec:
         return None
     _check_keys(sec, {"file", "sigma"}, path, "check_points")
-    t = _table(sec, path, "check_points", ("point", "X", "Y", "Z"))
+    t = _table(sec, path, "check_points", ("point", "X", "Y", "Z"), _SIG3 + _COR3)
     ids = t.ids("point")
     xyz = t.numbers(("X", "Y", "Z")) * fg
     cov = _row_covariances(t, list(range(len(t))), ("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"),
@@ -469,7 +480,7 @@ def load_bundle_project(path: str | Path) -> BundleProject:
     # Image coordinates.
     isec = _section(doc, "image_coordinates", path)
     _check_keys(isec, {"file", "sigma"}, path, "image_coordinates")
-    it = _table(isec, path, "image_coordinates", ("photo", "point", "x", "y"))
+    it = _table(isec, path, "image_coordinates", ("photo", "point", "x", "y"), ("sx", "sy", "rxy"))
     files["image_coordinates"] = it.path
     isig = _sigmas(isec.get("sigma"), 2, path, "image_coordinates.sigma")
     o_ph, o_pt, seen = [], [], {}
@@ -498,7 +509,7 @@ def load_bundle_project(path: str | Path) -> BundleProject:
         if not sec:
             return None
         _check_keys(sec, {"file", "sigma"}, path, name)
-        t = _table(sec, path, name, ("photo",) + cols)
+        t = _table(sec, path, name, ("photo",) + cols, sig_cols + corr_cols)
         files[name] = t.path
         phs, first = [], {}
         for i in range(len(t)):
@@ -513,7 +524,7 @@ def load_bundle_project(path: str | Path) -> BundleProject:
                                fallback=f"give the σ (sigma = [...] in [{name}], or columns {', '.join(sig_cols)})")
         return phs, vals, np.array(cov).reshape(-1, 3, 3)
 
-    st = priors("station_positions", ("X_c", "Y_c", "Z_c"), ("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"), fg, fg)
+    st = priors("station_positions", ("X_c", "Y_c", "Z_c"), ("sX_c", "sY_c", "sZ_c"), ("rXY", "rXZ", "rYZ"), fg, fg)
     at = priors("attitudes", ("omega", "phi", "kappa"), ("somega", "sphi", "skappa"),
                 ("r_omega_phi", "r_omega_kappa", "r_phi_kappa"), fa, fas)
 
@@ -521,7 +532,7 @@ def load_bundle_project(path: str | Path) -> BundleProject:
     rsec = _section(doc, "ranges", path, required=False)
     if rsec:
         _check_keys(rsec, {"file", "sigma"}, path, "ranges")
-        rt = _table(rsec, path, "ranges", ("photo", "point", "range"))
+        rt = _table(rsec, path, "ranges", ("photo", "point", "range"), ("s",))
         files["ranges"] = rt.path
         rsig = _sigmas(rsec.get("sigma"), 1, path, "ranges.sigma")
         r_ph, r_pt = [], []
@@ -566,7 +577,7 @@ def _read_surface(doc: dict, path: Path, files: dict[str, Path], pt_ids: dict[st
             raise InputError(f"unknown kind '{kind}'; expected one of {', '.join(SURFACE_KINDS)}",
                              file=str(path), field=f"surface.sigma.{kind}")
         _number(v, path, f"surface.sigma.{kind}", positive=True)
-    t = _table(sec, path, "surface", ("kind", "from", "to", "value"))
+    t = _table(sec, path, "surface", ("kind", "from", "to", "value"), ("at", "s"))
     files["surface"] = t.path
     by_kind: dict[str, tuple[list, list, list]] = {}
     values = t.numbers(("value",))[:, 0]

@@ -90,7 +90,9 @@ class LeastSquaresResult:
         ``f(x) − l`` per observation group, shape (n, m).
     condition : float
         Condition number at the solution: of the equilibrated Jacobian (dense
-        solver), or of the reduced system's unknowns (Schur solver).
+        solver), or of the reduced system's unknowns (Schur solver; for
+        reduced systems above ``SchurSystem.EIGH_LIMIT`` unknowns only an
+        estimate, from the Cholesky pivots).
     warnings : list of str
     """
 
