@@ -130,3 +130,50 @@ def test_cholesky_and_eigendecomposition_paths_agree(monkeypatch):
     np.testing.assert_allclose(by_chol.std("points"), by_eigh.std("points"), rtol=1e-8)
     sel = [("stations", 0), ("points", 5)]
     np.testing.assert_allclose(by_chol.covariance_of(sel), by_eigh.covariance_of(sel), rtol=1e-7, atol=1e-18)
+
+
+@pytest.mark.parametrize("takahashi", [True, False])
+def test_banded_reduced_system_agrees_with_eigendecomposition(monkeypatch, takahashi):
+    """Blocks large enough for the banded Cholesky of the reduced system
+    (reverse Cuthill–McKee order), its selected inverse by Takahashi's
+    recurrence or a dense inverse from the band: same solution and σ."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from blocks import block_problem, make_block
+
+    from sapgo.lsq import _linear
+    b = make_block(strips=6, photos=20, spacing_px=4)
+    kw = dict(sigma0_rtol=None, correction_tol=1e-9)
+    monkeypatch.setattr(_linear.SchurSystem, "EIGH_LIMIT", 10 ** 6)
+    ref = solve(block_problem(b, seed=5)[0], **kw)
+    monkeypatch.setattr(_linear.SchurSystem, "EIGH_LIMIT", 0)
+    p = block_problem(b, seed=5)[0]
+    system = _linear.SchurSystem(p, p.unknown_labels(), 1e-12)
+    assert system._band is not None and system._band[1] < system.nR // 4
+    monkeypatch.setattr(_linear.SchurSystem, "TAKAHASHI_RATIO", 0 if takahashi else 10 ** 9)
+    res = solve(block_problem(b, seed=5)[0], **kw)
+    np.testing.assert_allclose(res.x, ref.x, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(res.std("stations"), ref.std("stations"), rtol=1e-8)
+    np.testing.assert_allclose(res.std("points"), ref.std("points"), rtol=1e-8)
+    sel = [("stations", 0), ("points", 7), ("stations", 100)]   # the last pair lies outside the band
+    np.testing.assert_allclose(res.covariance_of(sel), ref.covariance_of(sel), rtol=1e-7,
+                               atol=1e-12 * np.abs(ref.covariance_of(sel)).max())
+
+
+def test_band_inverse_is_the_inverse_inside_the_band():
+    from scipy.linalg import cholesky_banded
+
+    from sapgo.lsq._linear import _band_inverse
+    n, b = 60, 7
+    rng = np.random.default_rng(1)
+    A = np.eye(n) * 4.0
+    for k in range(1, b + 1):
+        v = rng.normal(0, 0.2, n - k)
+        A[np.arange(k, n), np.arange(n - k)] = v
+        A[np.arange(n - k), np.arange(k, n)] = v
+    ab = np.array([np.concatenate([np.diag(A, -k), np.zeros(k)]) for k in range(b + 1)])
+    zb = _band_inverse(cholesky_banded(ab, lower=True))
+    Z = np.linalg.inv(A)
+    for k in range(b + 1):
+        np.testing.assert_allclose(zb[k, :n - k], np.diag(Z, -k), rtol=1e-12, atol=1e-15)

@@ -63,6 +63,97 @@ def _cholesky_inverse(L: np.ndarray) -> np.ndarray:
     return inv + np.tril(inv, -1).T
 
 
+class _DenseQ:
+    """Q_RR = S⁻¹ held densely."""
+
+    def __init__(self, Q: np.ndarray) -> None:
+        self.Q = Q
+        self.shape = Q.shape
+
+    def take(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        return self.Q[rows, cols]
+
+    def diag(self) -> np.ndarray:
+        return np.diag(self.Q).copy()
+
+    def times(self, B: np.ndarray) -> np.ndarray:
+        return self.Q @ B
+
+
+class _BandQ:
+    """Q_RR = S⁻¹ from a banded Cholesky factor of the permuted, equilibrated S.
+
+    Entries inside the band (all a point's cameras, every camera's own
+    block) come from the selected inverse computed by Takahashi's recurrence
+    in O(n b²); any other product through banded solves.
+    """
+
+    def __init__(self, cb: np.ndarray, perm: np.ndarray, d: np.ndarray) -> None:
+        from scipy.linalg import cho_solve_banded
+        self.cb, self.perm, self.d = cb, perm, d
+        self.pos = np.empty_like(perm)
+        self.pos[perm] = np.arange(perm.size)
+        self.shape = (perm.size, perm.size)
+        self.zb = _band_inverse(cb)
+        self._solve = lambda B: cho_solve_banded((cb, True), B, check_finite=False)
+
+    def take(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        pr, pc = self.pos[rows], self.pos[cols]
+        off = np.abs(pr - pc)
+        b = self.cb.shape[0] - 1
+        if np.any(off > b):
+            raise ValueError("entry outside the band of the reduced system")
+        return self.zb[off, np.minimum(pr, pc)] * self.d[rows] * self.d[cols]
+
+    def diag(self) -> np.ndarray:
+        return self.zb[0, self.pos] * self.d ** 2
+
+    def times(self, B: np.ndarray) -> np.ndarray:
+        B = np.asarray(B, dtype=float)
+        X = np.empty_like(B)
+        Bp = (B * (self.d if B.ndim == 1 else self.d[:, None]))[self.perm]
+        X[self.perm] = self._solve(Bp)
+        return X * (self.d if B.ndim == 1 else self.d[:, None])
+
+
+def _dense_inverse_from_band(cb: np.ndarray, perm: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Full inverse D P⁻¹ (L Lᵀ)⁻¹ P D from a banded Cholesky factor."""
+    b, n = cb.shape[0] - 1, cb.shape[1]
+    L = np.zeros((n, n))
+    j = np.arange(n)
+    for k in range(b + 1):
+        L[j[:n - k] + k, j[:n - k]] = cb[k, :n - k]
+    Z = _cholesky_inverse(L)
+    pos = np.empty_like(perm)
+    pos[perm] = np.arange(n)
+    return Z[np.ix_(pos, pos)] * d[:, None] * d[None, :]
+
+
+def _band_inverse(cb: np.ndarray) -> np.ndarray:
+    """Band of A⁻¹ from the lower banded Cholesky factor of A (Takahashi).
+
+    ``cb[d, j] = L[j + d, j]``; returns ``zb[d, j] = (A⁻¹)[j + d, j]``. With
+    ``L Lᵀ Z = I``, row i of ``Lᵀ Z = L⁻¹`` gives, for j > i,
+    ``Z_ij = −Σ_{k>i} L_ki Z_kj / L_ii`` and ``Z_ii = (1/L_ii − Σ_{k>i} L_ki Z_ki) / L_ii``,
+    which needs Z only inside the band.
+    """
+    b, n = cb.shape[0] - 1, cb.shape[1]
+    zb = np.zeros_like(cb)
+    P, Qm = np.meshgrid(np.arange(b), np.arange(b), indexing="ij")
+    D, M = np.abs(P - Qm), np.minimum(P, Qm)
+    for i in range(n - 1, -1, -1):
+        m = min(b, n - 1 - i)
+        Lii = cb[0, i]
+        if m:
+            l = cb[1:m + 1, i]
+            z = -(zb[D[:m, :m], i + 1 + M[:m, :m]] @ l) / Lii
+            zb[1:m + 1, i] = z
+            zb[0, i] = (1.0 / Lii - l @ z) / Lii
+        else:
+            zb[0, i] = 1.0 / Lii ** 2
+    return zb
+
+
 class DenseCovariance:
     """``N⁻¹`` held as a dense matrix."""
 
@@ -98,7 +189,7 @@ class SchurCovariance:
     #: Largest full covariance :meth:`full` will form (unknowns).
     FULL_LIMIT = 20000
 
-    def __init__(self, Q: np.ndarray, NEE_inv: np.ndarray, coupling: list, rpos: np.ndarray,
+    def __init__(self, Q: "_DenseQ | _BandQ", NEE_inv: np.ndarray, coupling: list, rpos: np.ndarray,
                  epos: np.ndarray) -> None:
         self.Q, self.NEE_inv, self.rpos, self.epos = Q, NEE_inv, rpos, epos
         nE = NEE_inv.shape[0]
@@ -131,7 +222,7 @@ class SchurCovariance:
 
     def sub(self, cols: np.ndarray) -> np.ndarray:
         A, e, c = self._rows(cols)
-        C = np.asarray((A @ (A @ self.Q).T).T) if A.shape[0] else np.zeros((0, 0))
+        C = np.asarray(A @ self.Q.times(A.T.toarray())) if A.shape[0] else np.zeros((0, 0))
         same = (e[:, None] == e[None, :]) & (e[:, None] >= 0)
         ei, ci, cj = np.maximum(e, 0)[:, None], np.maximum(c, 0)[:, None], np.maximum(c, 0)[None, :]
         return C + np.where(same, self.NEE_inv[ei, ci, cj], 0.0)
@@ -147,7 +238,7 @@ class SchurCovariance:
                     continue
                 pos = self.pos_in[points[chunk]]
                 cc = pc[pos]
-                Qs = self.Q[cc[:, :, None], cc[:, None, :]]
+                Qs = self.Q.take(*np.broadcast_arrays(cc[:, :, None], cc[:, None, :]))
                 Gp = G[pos]
                 out[chunk] += np.einsum("pkw,pwv,plv->pkl", Gp, Qs, Gp)
         return out
@@ -156,7 +247,7 @@ class SchurCovariance:
         p = self.rpos.size
         d = np.zeros(p)
         isR = self.rpos >= 0
-        d[isR] = np.diag(self.Q)[self.rpos[isR]]
+        d[isR] = self.Q.diag()[self.rpos[isR]]
         isE = self.epos[:, 0] >= 0
         if isE.any():
             blocks = self._point_blocks(np.arange(self.NEE_inv.shape[0]))
@@ -189,7 +280,7 @@ class SchurCovariance:
             out[has] = blocks[np.arange(has.sum())[:, None, None], cc[:, :, None], cc[:, None, :]]
             return out * mask
         r = self.rpos[safe]
-        return self.Q[r[:, :, None], r[:, None, :]] * mask
+        return self.Q.take(*np.broadcast_arrays(r[:, :, None], r[:, None, :])) * mask
 
 
 class DenseSystem:
@@ -269,6 +360,8 @@ class SchurSystem:
     #: Reduced systems up to this size are factored by a symmetric
     #: eigendecomposition (exact rank and condition); larger ones by Cholesky.
     EIGH_LIMIT = 600
+    #: The banded selected inverse is used when ratio × bandwidth < size.
+    TAKAHASHI_RATIO = 20
 
     def __init__(self, problem: Problem, labels: list[str], rcond: float, strict: bool = True) -> None:
         from scipy import sparse
@@ -346,13 +439,17 @@ class SchurSystem:
         fb, fc = np.nonzero(~freeE)
         NEE[fb, fc, fc] = 1.0
         self.NEE, self.bE = NEE, bE
-        self.NRR = (JR.T @ JR).toarray()
+        NRR = (JR.T @ JR).tocsr()
         self.bR = JR.T @ r
+        self._band = self._ordering(NRR) if nR > self.EIGH_LIMIT else None
+        # Kept sparse for the banded factor (aerial blocks: cameras couple to
+        # their neighbours only), dense otherwise.
+        self.NRR = NRR if self._band is not None else NRR.toarray()
 
         # Rank: each point block, then the reduced system.
         dE = np.sqrt(np.diagonal(NEE, axis1=1, axis2=2))
         untouchedE = freeE & ~(dE > 0)
-        dR = np.sqrt(np.diag(self.NRR))
+        dR = np.sqrt(self.NRR.diagonal())
         untouchedR = ~(dR > 0)
         if untouchedE.any() or untouchedR.any():
             names = [labels[i] for i in np.concatenate([colE[untouchedE], Rcols[untouchedR]])]
@@ -395,6 +492,50 @@ class SchurSystem:
             groups.append((P, c[at], np.swapaxes(w[at], 1, 2)))  # (nP,), (nP, w), (nP, k, w)
         return groups
 
+    def _ordering(self, NRR) -> tuple[np.ndarray, int] | None:
+        """Reverse Cuthill–McKee order of S's pattern and its bandwidth, when
+        the band is narrow enough to pay (a quarter of the reduced size)."""
+        from scipy import sparse
+        from scipy.sparse.csgraph import reverse_cuthill_mckee
+        nR = self.nR
+        rows, cols = [NRR.tocoo().row], [NRR.tocoo().col]
+        for _, c, _ in self.coupling:
+            rows.append(np.repeat(c, c.shape[1], axis=1).ravel())
+            cols.append(np.tile(c, (1, c.shape[1])).ravel())
+        r, c = np.concatenate(rows), np.concatenate(cols)
+        pattern = sparse.csr_matrix((np.ones(r.size, dtype=np.int8), (r, c)), shape=(nR, nR))
+        perm = np.asarray(reverse_cuthill_mckee(pattern, symmetric_mode=True), dtype=np.intp)
+        pos = np.empty_like(perm)
+        pos[perm] = np.arange(nR)
+        band = int(np.max(np.abs(pos[r] - pos[c]))) if r.size else 0
+        return (perm, band) if band <= nR // 4 else None
+
+    def _reduce_band(self, NEE_inv: np.ndarray, lam: float) -> tuple[np.ndarray, list]:
+        """Lower band storage of the permuted, equilibrated S, and the G_e."""
+        perm, b = self._band
+        nR = self.nR
+        pos = np.empty_like(perm)
+        pos[perm] = np.arange(nR)
+        d = 1.0 / self.dR
+        coo = self.NRR.tocoo()
+        rows, cols, vals = [coo.row], [coo.col], [coo.data * np.where(coo.row == coo.col, 1.0 + lam, 1.0)]
+        G = []
+        for P, cc, W in self.coupling:
+            Gp = NEE_inv[P] @ W
+            G.append((P, cc, Gp))
+            T = np.einsum("pkw,pkv->pwv", W, Gp)
+            w = cc.shape[1]
+            rows.append(np.repeat(cc, w, axis=1).ravel())
+            cols.append(np.tile(cc, (1, w)).ravel())
+            vals.append(-T.ravel())
+        r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        pr, pc = pos[r], pos[c]
+        keep = pr >= pc  # the lower triangle holds every pair once
+        v = v[keep] * d[r[keep]] * d[c[keep]]
+        flat = (pr[keep] - pc[keep]) * nR + pc[keep]
+        Sb = np.bincount(flat, weights=v, minlength=(b + 1) * nR).reshape(b + 1, nR)
+        return Sb, G
+
     def _reduce(self, NEE_inv: np.ndarray, NRR: np.ndarray) -> tuple[np.ndarray, list]:
         """S = N_RR − Σ N_eRᵀ N_ee⁻¹ N_eR, and G_e = N_ee⁻¹ N_eR per width group."""
         nR = self.nR
@@ -418,13 +559,17 @@ class SchurSystem:
         if lam:
             k = NEE.shape[1]
             NEE = NEE + lam * np.einsum("nkk->nk", NEE)[:, :, None] * np.eye(k)
-            NRR = NRR + lam * np.diag(np.diag(NRR))
+            NRR = NRR + lam * np.diag(np.diag(NRR)) if self._band is None else NRR
         with np.errstate(all="ignore"):
             NEE_inv = np.linalg.inv(NEE)
+        tol = max(self.rcond ** 2, 100 * max(self.nR, 1) * np.finfo(float).eps)
+        if self._band is not None and self._factor_band(NEE_inv, lam, tol):
+            return
+        if self._band is not None:  # not positive definite: the dense path diagnoses it
+            NRR = self.NRR.toarray() + (lam * np.diag(self.NRR.diagonal()) if lam else 0.0)
         S, G = self._reduce(NEE_inv, NRR)
         d = 1.0 / self.dR
         Ss = S * d[:, None] * d[None, :]
-        tol = max(self.rcond ** 2, 100 * max(self.nR, 1) * np.finfo(float).eps)
         chol = None
         if self.nR > self.EIGH_LIMIT:
             try:
@@ -458,15 +603,47 @@ class SchurSystem:
             with np.errstate(divide="ignore", invalid="ignore"):
                 winv = np.where(w > 0.0, 1.0 / w, 0.0)
             self._solve = lambda b, V=V, winv=winv, d=d: d * (V @ (winv * (V.T @ (d * b))))
-            self._inverse = lambda V=V, winv=winv, d=d: (V * winv) @ V.T * d[:, None] * d[None, :]
+            self._inverse = lambda V=V, winv=winv, d=d: _DenseQ((V * winv) @ V.T * d[:, None] * d[None, :])
         else:
             if lam == 0.0:
                 piv = np.diag(chol[0]) ** 2
                 self.condition = float(np.sqrt(piv.max() / piv.min()))
                 self.eig_max, self.eig_min = float(piv.max()), float(piv.min())
             self._solve = lambda b, chol=chol, d=d: d * sl.cho_solve(chol, d * b, check_finite=False)
-            self._inverse = lambda chol=chol, d=d: _cholesky_inverse(chol[0]) * d[:, None] * d[None, :]
+            self._inverse = lambda chol=chol, d=d: _DenseQ(_cholesky_inverse(chol[0]) * d[:, None] * d[None, :])
         self._lam, self._G, self._NEE_inv, self._cov = lam, G, NEE_inv, None
+
+    def _factor_band(self, NEE_inv: np.ndarray, lam: float, tol: float) -> bool:
+        """Banded Cholesky of the reduced system; False if it is not (safely)
+        positive definite, for the dense path to diagnose."""
+        from scipy.linalg import cho_solve_banded, cholesky_banded
+        Sb, G = self._reduce_band(NEE_inv, lam)
+        try:
+            cb = cholesky_banded(Sb, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            return False
+        piv = cb[0] ** 2
+        if piv.min() <= tol:
+            return False
+        perm, d = self._band[0], 1.0 / self.dR
+
+        def solve(b: np.ndarray) -> np.ndarray:
+            x = np.empty_like(b)
+            x[perm] = cho_solve_banded((cb, True), (d * b)[perm], check_finite=False)
+            return d * x
+        if lam == 0.0:
+            # Estimates from the Cholesky pivots (no eigendecomposition).
+            self.condition = float(np.sqrt(piv.max() / piv.min()))
+            self.eig_max, self.eig_min = float(piv.max()), float(piv.min())
+        self._solve = solve
+        # Takahashi's recurrence on the band runs in NumPy at roughly 400×
+        # LAPACK's cost per operation: it beats a dense potri only for narrow
+        # bands (measured: n = 1800, b = 233 took 0.46 s).
+        b = Sb.shape[0] - 1
+        self._inverse = ((lambda: _BandQ(cb, perm, d)) if self.TAKAHASHI_RATIO * b < self.nR
+                         else (lambda: _DenseQ(_dense_inverse_from_band(cb, perm, d))))
+        self._lam, self._G, self._NEE_inv, self._cov = lam, G, NEE_inv, None
+        return True
 
     def _NER_times(self, dR: np.ndarray) -> np.ndarray:
         """N_ER Δ_R per point, shape (nE, k)."""
