@@ -132,11 +132,10 @@ def test_cholesky_and_eigendecomposition_paths_agree(monkeypatch):
     np.testing.assert_allclose(by_chol.covariance_of(sel), by_eigh.covariance_of(sel), rtol=1e-7, atol=1e-18)
 
 
-@pytest.mark.parametrize("takahashi", [True, False])
-def test_banded_reduced_system_agrees_with_eigendecomposition(monkeypatch, takahashi):
+def test_banded_reduced_system_agrees_with_eigendecomposition(monkeypatch):
     """Blocks large enough for the banded Cholesky of the reduced system
-    (reverse Cuthill–McKee order), its selected inverse by Takahashi's
-    recurrence or a dense inverse from the band: same solution and σ."""
+    (reverse Cuthill–McKee order) and its selected inverse by Takahashi's
+    recurrence: same solution and σ as the eigendecomposition."""
     import sys
     from pathlib import Path
     sys.path.insert(0, str(Path(__file__).parent))
@@ -151,7 +150,6 @@ def test_banded_reduced_system_agrees_with_eigendecomposition(monkeypatch, takah
     p = block_problem(b, seed=5)[0]
     system = _linear.SchurSystem(p, p.unknown_labels(), 1e-12)
     assert system._band is not None and system._band[1] < system.nR // 4
-    monkeypatch.setattr(_linear.SchurSystem, "TAKAHASHI_RATIO", 0 if takahashi else 10 ** 9)
     res = solve(block_problem(b, seed=5)[0], **kw)
     np.testing.assert_allclose(res.x, ref.x, rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(res.std("stations"), ref.std("stations"), rtol=1e-8)
@@ -173,7 +171,8 @@ def test_band_inverse_is_the_inverse_inside_the_band():
         A[np.arange(k, n), np.arange(n - k)] = v
         A[np.arange(n - k), np.arange(k, n)] = v
     ab = np.array([np.concatenate([np.diag(A, -k), np.zeros(k)]) for k in range(b + 1)])
-    zb = _band_inverse(cholesky_banded(ab, lower=True))
     Z = np.linalg.inv(A)
-    for k in range(b + 1):
-        np.testing.assert_allclose(zb[k, :n - k], np.diag(Z, -k), rtol=1e-12, atol=1e-15)
+    for block in (4, 7, 16, 256):  # narrower, equal to and wider than the band; one block
+        zb = _band_inverse(cholesky_banded(ab, lower=True), block=block)
+        for k in range(b + 1):
+            np.testing.assert_allclose(zb[k, :n - k], np.diag(Z, -k), rtol=1e-12, atol=1e-15)
