@@ -503,8 +503,9 @@ class SchurSystem:
                tuple(c.shape for _, c, _ in self.coupling))
         cache = getattr(problem, "_schur_ordering", None)
         if cache is None or cache[0] != key:
-            cache = (key, self._ordering(NRR))
+            cache = [key, self._ordering(NRR)]
             problem._schur_ordering = cache
+        self._problem_cache = cache
         return cache[1]
 
     def _ordering(self, NRR) -> tuple[np.ndarray, int] | None:
@@ -530,18 +531,24 @@ class SchurSystem:
         perm, b = self._band
         nR = self.nR
         coo = self.NRR.tocoo()
-        if getattr(self, "_band_index", None) is None:
+        if getattr(self, "_band_scale", None) is None:
             # Where every entry of N_RR and of each point's clique lands in the
-            # band (the lower triangle holds every pair once), and its scaling.
-            pos = np.empty_like(perm)
-            pos[perm] = np.arange(nR)
+            # band (the lower triangle holds every pair once): the same in
+            # every iteration, so kept with the ordering; the scaling is not.
+            cache = self._problem_cache
+            if len(cache) == 2:
+                pos = np.empty_like(perm)
+                pos[perm] = np.arange(nR)
+                rows = [coo.row] + [np.repeat(cc, cc.shape[1], axis=1).ravel() for _, cc, _ in self.coupling]
+                cols = [coo.col] + [np.tile(cc, (1, cc.shape[1])).ravel() for _, cc, _ in self.coupling]
+                r, c = np.concatenate(rows), np.concatenate(cols)
+                keep = pos[r] >= pos[c]
+                cache.append((keep, (pos[r] - pos[c])[keep] * nR + pos[c][keep], r[keep], c[keep]))
+            keep, flat, rk, ck = cache[2]
             d = 1.0 / self.dR
-            rows = [coo.row] + [np.repeat(cc, cc.shape[1], axis=1).ravel() for _, cc, _ in self.coupling]
-            cols = [coo.col] + [np.tile(cc, (1, cc.shape[1])).ravel() for _, cc, _ in self.coupling]
-            r, c = np.concatenate(rows), np.concatenate(cols)
-            keep = pos[r] >= pos[c]
-            self._band_index = (keep, (pos[r] - pos[c])[keep] * nR + pos[c][keep], (d[r] * d[c])[keep])
-        keep, flat, scale = self._band_index
+            self._band_scale = d[rk] * d[ck]
+        keep, flat, _, _ = self._problem_cache[2]
+        scale = self._band_scale
         vals, G = [coo.data * np.where(coo.row == coo.col, 1.0 + lam, 1.0)], []
         for P, cc, W in self.coupling:
             Gp = NEE_inv[P] @ W
