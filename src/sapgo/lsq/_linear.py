@@ -160,6 +160,29 @@ def _band_inverse(cb: np.ndarray, block: int = 256) -> np.ndarray:
     return zb
 
 
+def _spectral_order(pattern) -> np.ndarray | None:
+    """Order by the Fiedler vector of the pattern's graph Laplacian.
+
+    For a block of strips its level sets run across the strips, so the band
+    spans a few photos of every strip — far narrower than reverse
+    Cuthill–McKee's diagonal level sets on an elongated block. None when the
+    eigenproblem does not converge or the graph is disconnected.
+    """
+    from scipy import sparse
+    from scipy.sparse.csgraph import connected_components
+    from scipy.sparse.linalg import eigsh
+    n = pattern.shape[0]
+    if n < 3 or connected_components(pattern, directed=False)[0] != 1:
+        return None
+    A = pattern - sparse.diags(pattern.diagonal())
+    lap = (sparse.diags(np.asarray(A.sum(axis=1)).ravel()) - A).tocsc()
+    try:
+        w, V = eigsh(lap, k=2, sigma=-1e-3, which="LM", tol=1e-6, maxiter=2000)
+    except Exception:  # ARPACK or the shift-invert factorisation failed: keep RCM
+        return None
+    return np.argsort(V[:, np.argsort(w)[1]], kind="stable").astype(np.intp)
+
+
 class DenseCovariance:
     """``N⁻¹`` held as a dense matrix."""
 
@@ -519,12 +542,20 @@ class SchurSystem:
             rows.append(np.repeat(c, c.shape[1], axis=1).ravel())
             cols.append(np.tile(c, (1, c.shape[1])).ravel())
         r, c = np.concatenate(rows), np.concatenate(cols)
-        pattern = sparse.csr_matrix((np.ones(r.size, dtype=np.int8), (r, c)), shape=(nR, nR))
-        perm = np.asarray(reverse_cuthill_mckee(pattern, symmetric_mode=True), dtype=np.intp)
-        pos = np.empty_like(perm)
-        pos[perm] = np.arange(nR)
-        band = int(np.max(np.abs(pos[r] - pos[c]))) if r.size else 0
-        return (perm, band) if band <= nR // 4 else None
+        pattern = sparse.csr_matrix((np.ones(r.size), (r, c)), shape=(nR, nR))
+        pattern.data[:] = 1.0
+
+        def bandwidth(perm: np.ndarray) -> int:
+            pos = np.empty_like(perm)
+            pos[perm] = np.arange(nR)
+            return int(np.max(np.abs(pos[r] - pos[c]))) if r.size else 0
+        orders = [np.asarray(reverse_cuthill_mckee(pattern.astype(np.int8), symmetric_mode=True), dtype=np.intp)]
+        fiedler = _spectral_order(pattern)
+        if fiedler is not None:
+            orders.append(fiedler)
+        widths = [bandwidth(o) for o in orders]
+        k = int(np.argmin(widths))
+        return (orders[k], widths[k]) if widths[k] <= nR // 4 else None
 
     def _reduce_band(self, NEE_inv: np.ndarray, lam: float) -> tuple[np.ndarray, list]:
         """Lower band storage of the permuted, equilibrated S, and the G_e."""
