@@ -100,6 +100,11 @@ class VarianceFactorTest:
     consistent: bool
     verdict: str
 
+    def as_dict(self) -> dict:
+        """The keys of ``sigma0_test`` in the JSON outputs."""
+        return {"statistic": self.statistic, "dof": self.dof, "p_value": self.p_value, "ratio_low": self.low,
+                "ratio_high": self.high, "consistent": self.consistent, "verdict": self.verdict}
+
 
 def variance_factor_test(sigma0: float, sigma0_apriori: float, redundancy: int,
                          alpha: float = 0.05) -> VarianceFactorTest | None:

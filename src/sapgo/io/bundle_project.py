@@ -72,7 +72,6 @@ line and the field.
 from __future__ import annotations
 
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -84,7 +83,11 @@ from ..bundle import (SURFACE_KINDS, AttitudePriors, BlockInput, BundleResult, C
 from ..bundle._input import EO_COMPONENTS, ROLES
 from ..errors import DatumError, InputError
 from .tables import Table, read_table
-from .threed_project import _check_keys, _number, _section, _unit
+from .manifest import check_keys as _check_keys
+from .manifest import number as _number
+from .manifest import read_toml, sigmas
+from .manifest import section as _section
+from .manifest import unit as _unit
 from .units import angle_factor, length_factor
 
 _TOP_KEYS = {"title", "units", "adjustment", "cameras", "photos", "points", "image_coordinates",
@@ -139,30 +142,10 @@ class BundleProject:
 
 
 def _read_toml(path: Path) -> dict:
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"cannot read project: {exc.strerror}", file=str(path)) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text (byte {exc.start})", file=str(path)) from None
-    except tomllib.TOMLDecodeError as exc:
-        at = re.search(r"\(at line (\d+), column \d+\)$", str(exc))
-        raise InputError(f"not valid TOML: {exc}", file=str(path), line=int(at[1]) if at else None) from None
-    unknown = set(doc) - _TOP_KEYS
-    if unknown:
-        raise InputError(f"unknown key(s) {sorted(unknown)}; expected {sorted(_TOP_KEYS)}", file=str(path))
-    return doc
+    return read_toml(path, _TOP_KEYS)
 
 
-def _sigmas(value: Any, k: int, path: Path, where: str) -> list[float] | None:
-    """A default σ: one number (for all k components) or a list of k."""
-    if value is None:
-        return None
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = [value] * k
-    if not isinstance(value, list) or len(value) != k:
-        raise InputError(f"expected one σ or a list of {k}, got {value!r}", file=str(path), field=where)
-    return [_number(v, path, where, positive=True) for v in value]
+_sigmas = sigmas
 
 
 _SIG3 = ("sX", "sY", "sZ")

@@ -138,9 +138,7 @@ def bundle_summary(project: BundleProject, result: BundleResult) -> dict[str, An
         "units": dict(project.units), "scale": result.scale,
         "status": lsq.status, "message": lsq.message, "converged": lsq.converged,
         "sigma0_predefined": lsq.sigma0_apriori / fs, "sigma0_computed": lsq.sigma0 / fs,
-        "sigma0_test": None if vt is None else {
-            "statistic": vt.statistic, "dof": vt.dof, "p_value": vt.p_value, "ratio_low": vt.low,
-            "ratio_high": vt.high, "consistent": vt.consistent, "verdict": vt.verdict},
+        "sigma0_test": None if vt is None else vt.as_dict(),
         "redundancy": lsq.redundancy, "n_observations": lsq.n_observations, "n_unknowns": lsq.n_unknowns,
         "condition": lsq.condition,
         "counts": dict(result.counts),

@@ -28,8 +28,6 @@ Example (``examples/apollo15/model_18-23.toml``)::
 
 from __future__ import annotations
 
-import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,6 +36,11 @@ import numpy as np
 
 from ..errors import InputError
 from ..threed import PARAMETERS, ParameterSpec, ThreedResult, threed
+from .manifest import check_keys as _check_keys
+from .manifest import number as _number
+from .manifest import read_toml, sigmas
+from .manifest import section as _section
+from .manifest import unit as _unit
 from .tables import Table, read_table
 from .units import DeclaredUnits, angle_factor, length_factor
 
@@ -88,63 +91,12 @@ class ThreedProject(DeclaredUnits):
     options: dict[str, Any] = field(default_factory=dict)
 
 
-def _section(doc: dict, name: str, path: Path, required: bool = True) -> dict:
-    sec = doc.get(name)
-    if sec is None:
-        if required:
-            raise InputError(f"missing section [{name}]", file=str(path))
-        return {}
-    if not isinstance(sec, dict):
-        raise InputError(f"[{name}] must be a table", file=str(path), field=name)
-    return sec
-
-
-def _number(value: Any, path: Path, where: str, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise InputError(f"expected a number, got {value!r}", file=str(path), field=where)
-    if positive and not value > 0:
-        raise InputError(f"expected a number > 0, got {value!r}", file=str(path), field=where)
-    return float(value)
-
-
 def _sigma3(value: Any, path: Path, where: str) -> list[float] | None:
-    if value is None:
-        return None
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = [value] * 3
-    if not isinstance(value, list) or len(value) != 3:
-        raise InputError(f"expected one σ or a list of three, got {value!r}", file=str(path), field=where)
-    return [_number(v, path, where, positive=True) for v in value]
-
-
-def _check_keys(sec: dict, allowed: set[str], path: Path, name: str) -> None:
-    bad = set(sec) - allowed
-    if bad:
-        raise InputError(f"unknown key(s) {sorted(bad)} in [{name}]; expected {sorted(allowed)}",
-                         file=str(path), field=name)
-
-
-def _unit(factor: Any, unit: Any, path: Path, where: str) -> float:
-    try:
-        return factor(unit, where=where)
-    except InputError as exc:
-        raise InputError(exc.reason, file=str(path), field=where) from None
+    return sigmas(value, 3, path, where)
 
 
 def _read_toml(path: Path) -> dict:
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"cannot read project: {exc.strerror}", file=str(path)) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text (byte {exc.start})", file=str(path)) from None
-    except tomllib.TOMLDecodeError as exc:
-        at = re.search(r"\(at line (\d+), column \d+\)$", str(exc))
-        raise InputError(f"not valid TOML: {exc}", file=str(path), line=int(at[1]) if at else None) from None
-    unknown = set(doc) - _TOP_KEYS
-    if unknown:
-        raise InputError(f"unknown key(s) {sorted(unknown)}; expected {sorted(_TOP_KEYS)}", file=str(path))
-    return doc
+    return read_toml(path, _TOP_KEYS)
 
 
 def _read_units(doc: dict, path: Path) -> tuple[dict[str, str], float, float, float]:

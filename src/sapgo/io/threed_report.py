@@ -86,9 +86,7 @@ def threed_summary(project: ThreedProject, result: ThreedResult) -> dict[str, An
         "units": dict(project.units), "scale": result.scale,
         "status": lsq.status, "message": lsq.message, "converged": lsq.converged,
         "sigma0_predefined": lsq.sigma0_apriori / fm, "sigma0_computed": lsq.sigma0 / fm,
-        "sigma0_test": None if vt is None else {
-            "statistic": vt.statistic, "dof": vt.dof, "p_value": vt.p_value, "ratio_low": vt.low,
-            "ratio_high": vt.high, "consistent": vt.consistent, "verdict": vt.verdict},
+        "sigma0_test": None if vt is None else vt.as_dict(),
         "redundancy": lsq.redundancy, "n_observations": lsq.n_observations, "n_unknowns": lsq.n_unknowns,
         "control_points_used": len(result.control_ids),
         "validity": {"reliable": bool(not flagged.any()) and lsq.converged,
