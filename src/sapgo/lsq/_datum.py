@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from ..errors import SapgoError
-from ._linear import DenseSystem, _directions, _rank_error, _untouched_error
+from ._linear import DenseSystem, _directions, _rank_error
 
 if TYPE_CHECKING:  # pragma: no cover
     from ._problem import Problem
@@ -201,24 +201,12 @@ class ConstrainedDenseSystem(DenseSystem):
     """
 
     def __init__(self, problem: "Problem", labels: list[str], rcond: float, strict: bool = True) -> None:
-        self.r, J = problem.linearize()
-        self.J = J
-        self.cost = float(self.r @ self.r)
-        self.finite = bool(np.all(np.isfinite(self.r)) and np.all(np.isfinite(J)))
-        self.deficient = False
-        if not self.finite:
+        if not self._linearize(problem, labels, strict):
             return
+        J = self.J
         datum = problem.datum
         assert datum is not None
         n, p = J.shape
-        norms = np.linalg.norm(J, axis=0)
-        untouched = np.flatnonzero(~(norms > 0))
-        if untouched.size and strict:
-            raise _untouched_error([labels[i] for i in untouched])
-        if untouched.size:
-            norms = np.where(norms > 0, norms, 1.0)
-            self.deficient = True
-        self.D = 1.0 / norms
         JD = J * self.D
         G, c = datum.matrix(problem)
         Gt = G * self.D[:, None]

@@ -321,22 +321,10 @@ class DenseSystem:
     """
 
     def __init__(self, problem: Problem, labels: list[str], rcond: float, strict: bool = True) -> None:
-        self.r, J = problem.linearize()
-        self.J = J
-        self.cost = float(self.r @ self.r)
-        self.finite = bool(np.all(np.isfinite(self.r)) and np.all(np.isfinite(J)))
-        self.deficient = False
-        if not self.finite:
+        if not self._linearize(problem, labels, strict):
             return
+        J = self.J
         n, p = J.shape
-        norms = np.linalg.norm(J, axis=0)
-        untouched = np.flatnonzero(~(norms > 0))
-        if untouched.size and strict:
-            raise _untouched_error([labels[i] for i in untouched])
-        if untouched.size:
-            norms = np.where(norms > 0, norms, 1.0)
-            self.deficient = True
-        self.D = 1.0 / norms
         JD = J * self.D
         if n > p:
             # QR first: the SVD of the p×p triangle costs far less than that of
@@ -359,6 +347,24 @@ class DenseSystem:
         # equilibrated N (they scale the Levenberg–Marquardt damping).
         self.condition = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
         self.eig_max, self.eig_min = float(s[0] ** 2), float(s[-1] ** 2)
+
+    def _linearize(self, problem: Problem, labels: list[str], strict: bool) -> bool:
+        """Whitened r and J, the column equilibration D; False if not finite."""
+        self.r, self.J = problem.linearize()
+        self.cost = float(self.r @ self.r)
+        self.finite = bool(np.all(np.isfinite(self.r)) and np.all(np.isfinite(self.J)))
+        self.deficient = False
+        if not self.finite:
+            return False
+        norms = np.linalg.norm(self.J, axis=0)
+        untouched = np.flatnonzero(~(norms > 0))
+        if untouched.size and strict:
+            raise _untouched_error([labels[i] for i in untouched])
+        if untouched.size:
+            norms = np.where(norms > 0, norms, 1.0)
+            self.deficient = True
+        self.D = 1.0 / norms
+        return True
 
     def step(self, lam: float = 0.0) -> np.ndarray:
         """Correction solving ``(N + λ diag N) Δ = −Jᵀ r``."""
