@@ -401,3 +401,27 @@ def test_large_block_diagnosis_without_dense_null_space():
         adjust(blk)
     assert len(exc.value.free) == 7
     assert exc.value.undetermined == ["point lonely (X, Y, Z; seen on 1 photo)"]
+
+
+def test_joint_station_covariance(block):
+    """Tracking with a joint (3n × 3n) covariance: block-diagonal equals the
+    per-station form; correlation between stations changes the σ."""
+    import dataclasses
+    b = block
+    base = to_block(b, seed=4, control=[], fix_first=True, stations_sigma=0.5,
+                    attitude_sigma=np.radians(10 / 3600))
+    n = len(base.stations)
+    per = adjust(base, scale="a priori")
+    joint = np.kron(np.eye(n), np.eye(3) * 0.25)
+    same = adjust(dataclasses.replace(base, stations=StationPriors(base.stations.photo, base.stations.xyz, joint)),
+                  scale="a priori")
+    np.testing.assert_allclose(same.orientation_std, per.orientation_std, rtol=1e-8)
+    # One velocity error shared along the orbit: strongly correlated stations.
+    k = np.arange(n)
+    corr = np.kron(0.25 * (0.5 + 0.5 * np.exp(-np.abs(k[:, None] - k[None, :]))), np.eye(3))
+    other = adjust(dataclasses.replace(base, stations=StationPriors(base.stations.photo, base.stations.xyz, corr)),
+                   scale="a priori")
+    assert other.lsq.converged
+    assert not np.allclose(other.orientation_std, per.orientation_std, rtol=1e-3)
+    with pytest.raises(Exception, match="positive definite"):
+        StationPriors(base.stations.photo, base.stations.xyz, -joint)

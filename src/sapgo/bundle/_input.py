@@ -200,7 +200,9 @@ class StationPriors:
     ----------
     photo : sequence of str, length n
     xyz : array (n, 3) [m]
-    covariance : array (n, 3, 3) [m²] (or σ (n, 3), or one for all)
+    covariance : array (n, 3, 3) [m²] (or σ (n, 3), or one for all), or the
+        joint (3n, 3n) covariance of all stations, rows in photo order then
+        X_c, Y_c, Z_c — for tracking errors correlated along the orbit.
     """
 
     photo: Sequence[str]
@@ -211,7 +213,13 @@ class StationPriors:
         self.xyz = np.asarray(self.xyz, dtype=float).reshape(-1, 3)
         n = len(self.xyz)
         self.photo = _ids(self.photo, n, "station positions")
-        self.covariance = _stack_cov(self.covariance, n, 3, "station positions")
+        c = np.asarray(self.covariance, dtype=float)
+        if c.shape == (3 * n, 3 * n) and n > 1:
+            if not (np.all(np.isfinite(c)) and np.allclose(c, c.T) and np.linalg.eigvalsh(c).min() > 0):
+                raise InputError("station positions: the joint covariance is not symmetric positive definite")
+            self.covariance = c
+        else:
+            self.covariance = _stack_cov(self.covariance, n, 3, "station positions")
 
     def __len__(self) -> int:
         return len(self.xyz)
