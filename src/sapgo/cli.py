@@ -48,7 +48,8 @@ def _finish(args: argparse.Namespace, report: str, json_text: str, tables: dict[
 
 def _cmd_threed(args: argparse.Namespace) -> int:
     from .io.threed_project import load_threed_project, run_threed_project
-    from .io.threed_report import threed_csv_tables, threed_summary, threed_text_report, to_json
+    from .io.report import to_json
+    from .io.threed_report import threed_csv_tables, threed_summary, threed_text_report
 
     project = load_threed_project(args.project)
     overrides = {"scale": "a priori"} if args.a_priori else {}
@@ -60,7 +61,7 @@ def _cmd_threed(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .io.threed_report import to_json
+    from .io.report import to_json
     from .io.threed_sim_report import simulation_csv, simulation_summary, simulation_text_report
     from .io.threed_simulation_project import load_threed_simulation, run_threed_simulation
 
@@ -81,7 +82,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_surface(args: argparse.Namespace) -> int:
     from .io.surface import load_surface_points, surface_summary, surface_text_report
-    from .io.threed_report import to_json
+    from .io.report import to_json
     from .threed import surface_orientation
 
     ids, xyz, cov, unit = load_surface_points(args.points, args.units, args.sigma)
@@ -96,7 +97,8 @@ def _cmd_surface(args: argparse.Namespace) -> int:
 
 def _cmd_adjust(args: argparse.Namespace) -> int:
     from .io.bundle_project import load_bundle_project, run_bundle_project
-    from .io.bundle_report import bundle_csv_tables, bundle_summary, bundle_text_report, to_json
+    from .io.bundle_report import bundle_csv_tables, bundle_summary, bundle_text_report
+    from .io.report import to_json
 
     project = load_bundle_project(args.project)
     overrides = {"scale": "a priori"} if args.a_priori else {}
@@ -110,7 +112,7 @@ def _cmd_adjust(args: argparse.Namespace) -> int:
 def _cmd_network(args: argparse.Namespace) -> int:
     from .io.krumm import krumm_problem, read_krumm
     from .io.network_report import network_summary, network_text_report
-    from .io.threed_report import to_json
+    from .io.report import to_json
     from .lsq import solve
 
     net = read_krumm(args.file)

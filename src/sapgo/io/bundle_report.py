@@ -21,7 +21,7 @@ from ..bundle import EO_COMPONENTS, IO_COMPONENTS, BundleResult
 from ..geometry import format_dms, rad_to_arcsec
 from ..statistics import variance_factor_test
 from .bundle_project import BundleProject
-from .threed_report import to_json
+from .report import verdict_lines
 
 __all__ = ["bundle_csv_tables", "bundle_summary", "bundle_text_report", "to_json"]
 
@@ -170,12 +170,7 @@ def bundle_text_report(summary: dict[str, Any], corrections: bool = False) -> st
     w(f"{summary['title']}\nproject: {summary['project']}\n")
     w(f"units: image {iu} (σ {su}), ground {gu}; angles in DMS, their σ in arc-seconds; standard errors "
       f"{summary['scale']} ({'scaled by the computed σ0' if summary['scale'] == 'a posteriori' else 'from the stated σ alone'})\n\n")
-    w(("VALIDITY: " if summary["validity"]["reliable"] else "WARNING: ") + summary["validity"]["summary"] + "\n")
-    test = summary["sigma0_test"]
-    if test is not None:
-        w(("σ0 TEST: " if test["consistent"] else "WARNING: ") + test["verdict"] + "\n")
-    for note in summary["warnings"]:
-        w(f"WARNING: {note}\n")
+    w(verdict_lines(summary))
 
     c = summary["counts"]
     w("\nBLOCK\n")

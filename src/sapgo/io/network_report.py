@@ -12,6 +12,7 @@ from .. import __version__
 from ..lsq import LeastSquaresResult
 from ..statistics import variance_factor_test
 from .krumm import ANGLE_UNITS, LENGTH_UNITS, KrummNetwork
+from .report import verdict_lines
 
 
 def error_ellipses(cov2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -78,10 +79,7 @@ def network_text_report(summary: dict[str, Any]) -> str:
         w(summary["project"].strip() + "\n")
     w(f"file: {summary['file']}; {summary['dimension']}-D; datum: {summary['datum']}; "
       "standard errors a posteriori (scaled by the computed σ0)\n\n")
-    w(("VALIDITY: " if summary["validity"]["reliable"] else "WARNING: ") + summary["validity"]["summary"] + "\n")
-    t = summary["sigma0_test"]
-    if t is not None:
-        w(("σ0 TEST: " if t["consistent"] else "WARNING: ") + t["verdict"] + "\n")
+    w(verdict_lines(summary))
     unit = f" {summary['sigma0_unit']}" if summary["sigma0_unit"] else ""
     w(f"\n  σ0 a priori {summary['sigma0_apriori']:.6g}{unit}, computed {summary['sigma0_computed']:.6g}{unit}; "
       f"redundancy {summary['redundancy']} ({summary['n_observations']} observations, "

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from typing import Any
 
 import numpy as np
@@ -13,6 +12,7 @@ from .. import __version__
 from ..geometry import format_dms, rad_to_arcsec
 from ..statistics import variance_factor_test
 from ..threed import PARAMETERS, ThreedResult
+from .report import verdict_lines
 from .threed_project import ThreedProject
 
 _ANGLES = ("omega", "phi", "kappa")
@@ -115,12 +115,7 @@ def threed_text_report(summary: dict[str, Any], corrections: bool = False) -> st
     w(f"{summary['title']}\nproject: {summary['project']}\n")
     w(f"units: model {mu}, ground {gu}; standard errors {summary['scale']} "
       f"({'scaled by the computed σ0' if summary['scale'] == 'a posteriori' else 'from the stated σ alone'})\n\n")
-    w(("VALIDITY: " if summary["validity"]["reliable"] else "WARNING: ") + summary["validity"]["summary"] + "\n")
-    test = summary["sigma0_test"]
-    if test is not None:
-        w(("σ0 TEST: " if test["consistent"] else "WARNING: ") + test["verdict"] + "\n")
-    for note in summary["warnings"]:
-        w(f"WARNING: {note}\n")
+    w(verdict_lines(summary))
     w("\nITERATIONS\n")
     w(f"  {'iter':>4}  {'σ0 [' + mu + ']':>12}  {'max |Δ|/σ':>10}\n")
     for it in summary["iterations"]:
@@ -210,27 +205,3 @@ def threed_csv_tables(summary: dict[str, Any]) -> dict[str, str]:
     tables["check_points.csv"] = _csv(summary["check_points"],
                                       ["point", "dX", "dY", "dZ", "sX", "sY", "sZ", "zX", "zY", "zZ"])
     return tables
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"{type(obj).__name__} is not JSON serializable")
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, (float, np.floating)) and not np.isfinite(obj):
-        return None
-    return obj
-
-
-def to_json(summary: dict[str, Any]) -> str:
-    """JSON text of a summary; NumPy scalars and arrays become plain numbers
-    and lists, NaN and infinity become null (JSON has neither)."""
-    return json.dumps(_finite(summary), indent=2, ensure_ascii=False, default=_plain, allow_nan=False) + "\n"

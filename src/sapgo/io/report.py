@@ -1,0 +1,42 @@
+"""What every sapgo report shares: the verdicts at its top and JSON output."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+
+
+def verdict_lines(summary: dict[str, Any]) -> str:
+    """Wong's validity test, the χ² test of σ0 and any warnings, one line each."""
+    lines = [("VALIDITY: " if summary["validity"]["reliable"] else "WARNING: ") + summary["validity"]["summary"]]
+    test = summary.get("sigma0_test")
+    if test is not None:
+        lines.append(("σ0 TEST: " if test["consistent"] else "WARNING: ") + test["verdict"])
+    lines += [f"WARNING: {note}" for note in summary.get("warnings", [])]
+    return "\n".join(lines) + "\n"
+
+
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"{type(obj).__name__} is not JSON serializable")
+
+
+def _finite(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (float, np.floating)) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+def to_json(summary: dict[str, Any]) -> str:
+    """JSON text of a summary; NumPy scalars and arrays become plain numbers
+    and lists, NaN and infinity become null (JSON has neither)."""
+    return json.dumps(_finite(summary), indent=2, ensure_ascii=False, default=_plain, allow_nan=False) + "\n"
