@@ -538,8 +538,9 @@ class SchurSystem:
         return cache[1]
 
     def _ordering(self, NRR) -> tuple[np.ndarray, int] | None:
-        """Reverse Cuthill–McKee order of S's pattern and its bandwidth, when
-        the band is narrow enough to pay (a quarter of the reduced size)."""
+        """The narrowest of the given, the reverse Cuthill–McKee and the
+        Fiedler order of S's pattern, and its bandwidth, when the band is
+        narrow enough to pay (a quarter of the reduced size)."""
         from scipy import sparse
         from scipy.sparse.csgraph import reverse_cuthill_mckee
         nR = self.nR
@@ -555,7 +556,10 @@ class SchurSystem:
             pos = np.empty_like(perm)
             pos[perm] = np.arange(nR)
             return int(np.max(np.abs(pos[r] - pos[c]))) if r.size else 0
-        orders = [np.asarray(reverse_cuthill_mckee(pattern.astype(np.int8), symmetric_mode=True), dtype=np.intp)]
+        # The order the parameters were given in (a flight plan's, often)
+        # competes with the two graph orderings.
+        orders = [np.arange(nR, dtype=np.intp),
+                  np.asarray(reverse_cuthill_mckee(pattern.astype(np.int8), symmetric_mode=True), dtype=np.intp)]
         fiedler = _spectral_order(pattern)
         if fiedler is not None:
             orders.append(fiedler)
