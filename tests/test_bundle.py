@@ -425,3 +425,125 @@ def test_joint_station_covariance(block):
     assert not np.allclose(other.orientation_std, per.orientation_std, rtol=1e-3)
     with pytest.raises(Exception, match="positive definite"):
         StationPriors(base.stations.photo, base.stations.xyz, -joint)
+
+
+# ---------------------------------------------------------------------------
+# horizontal-only and vertical-only control
+
+def _hv_ids(b):
+    """Four horizontal control points at the corners, five vertical ones at
+    the edge midpoints and the centre."""
+    x, y = b.points[:, 0], b.points[:, 1]
+    h = [int(np.argmin(x + y)), int(np.argmax(x + y)), int(np.argmin(x - y)), int(np.argmax(x - y))]
+    cx, cy = x.mean(), y.mean()
+    v = [int(np.argmin((x - a) ** 2 + (y - c) ** 2))
+         for a, c in [(x.min(), cy), (x.max(), cy), (cx, y.min()), (cx, y.max()), (cx, cy)]]
+    assert not set(h) & set(v)
+    return h, v
+
+
+def hv_block(b, h, v, *, seed: int = 1, sigma: float | None = 0.05) -> BlockInput:
+    """``to_block`` without full control, with horizontal control at ``h``
+    (Z unknown) and vertical control at ``v`` (X, Y unknown)."""
+    blk = to_block(b, seed=seed, control=[])
+    rng = np.random.default_rng(1000 + seed)
+    pts = list(blk.points)
+    e = (lambda n: rng.normal(0, sigma, n)) if sigma is not None else (lambda n: np.zeros(n))
+    for j in h:
+        pts[j] = Point(str(j), [*(b.points[j, :2] + e(2)), None], "horizontal",
+                       None if sigma is None else [sigma, sigma])
+    for j in v:
+        pts[j] = Point(str(j), [np.nan, np.nan, b.points[j, 2] + e(1)[0]], "vertical", sigma)
+    blk.points = pts
+    return blk
+
+
+def test_horizontal_and_vertical_control_recover_the_truth(block):
+    b = block
+    h, v = _hv_ids(b)
+    inside = total = 0
+    for seed in range(3):
+        r = adjust(hv_block(b, h, v, seed=seed), scale="a priori")
+        assert r.lsq.converged and r.reliable
+        ids = [int(i) for i in r.point_ids]
+        err = np.concatenate([(r.orientation - b.stations).ravel(), (r.points - b.points[ids]).ravel()])
+        sd = np.concatenate([r.orientation_std.ravel(), r.points_std.ravel()])
+        inside += int(np.sum(np.abs(err) <= 3 * sd))
+        total += err.size
+    assert inside / total >= 0.97
+    assert r.counts["control_points"] == 0
+    assert (r.counts["horizontal_control"], r.counts["vertical_control"]) == (4, 5)
+    roles = dict(zip(r.point_ids, r.point_roles))
+    assert all(roles[str(j)] == "horizontal" for j in h) and all(roles[str(j)] == "vertical" for j in v)
+    # Adjusted − given only for the known components.
+    res = dict(zip(r.control_ids, r.control_residuals))
+    assert sorted(res) == sorted(str(j) for j in h + v)
+    for j in h:
+        assert np.all(np.isfinite(res[str(j)][:2])) and np.isnan(res[str(j)][2])
+    for j in v:
+        assert np.all(np.isnan(res[str(j)][:2])) and np.isfinite(res[str(j)][2])
+    # The priors enter with the right components, one group per role.
+    groups = {g.name: g for g in r.lsq.problem.groups}
+    assert groups["horizontal control"].components == ("X", "Y")
+    assert groups["vertical control"].components == ("Z",)
+    assert "ground control" not in groups
+    assert groups["horizontal control"].observed.shape == (4, 2)
+    assert groups["vertical control"].observed.shape == (5, 1)
+    assert np.allclose(groups["vertical control"].observed[:, 0],
+                       [p.xyz[2] for p in hv_block(b, h, v, seed=2).points if p.role == "vertical"])
+
+
+def test_fixed_vertical_control_holds_z_only(block):
+    b = block
+    h, v = _hv_ids(b)
+    r = adjust(hv_block(b, h, v, sigma=None))
+    assert r.lsq.converged
+    for j in v:
+        k = r.point_ids.index(str(j))
+        assert r.points_fixed[k].tolist() == [False, False, True]
+        assert r.points[k, 2] == b.points[j, 2] and r.points_std[k, 2] == 0
+        assert np.all(r.points_std[k, :2] > 0)
+        assert np.all(np.abs(r.points[k, :2] - b.points[j, :2]) < 5 * r.points_std[k, :2])
+    for j in h:
+        k = r.point_ids.index(str(j))
+        assert r.points_fixed[k].tolist() == [True, True, False]
+        assert np.array_equal(r.points[k, :2], b.points[j, :2]) and r.points_std[k, 2] > 0
+    assert not any(g.name.endswith("control") for g in r.lsq.problem.groups)
+
+
+def test_horizontal_vertical_datum(small):
+    h, v = _hv_ids(small)
+    # Two horizontal and three vertical control points give a datum.
+    r = adjust(hv_block(small, h[:2], v[:3]))
+    assert r.lsq.converged
+    # Horizontal control alone: the heights are free.
+    with pytest.raises(DatumError) as exc:
+        adjust(hv_block(small, h, []))
+    assert exc.value.free == ["translation Z"], str(exc.value)
+    assert str(exc.value).startswith("the datum of the block is incomplete: translation Z is free")
+    # Vertical control alone: the horizontal position and orientation are free.
+    with pytest.raises(DatumError) as exc:
+        adjust(hv_block(small, [], v))
+    free = exc.value.free
+    assert free[:2] == ["translation X", "translation Y"] and free[2].startswith("rotation about Z"), str(exc.value)
+
+
+def test_horizontal_vertical_point_input():
+    p = Point("h", [1.0, 2.0, None], "horizontal", [0.1, 0.2])
+    assert np.isnan(p.xyz[2]) and np.allclose(p.covariance, np.diag([0.01, 0.04])) and p.weighted
+    # A 3×3 covariance (or three σ): the block of the known components is used.
+    c3 = np.array([[1.0, 0.5, 0.2], [0.5, 2.0, 0.3], [0.2, 0.3, 3.0]])
+    assert np.allclose(Point("h", [1, 2, np.nan], "horizontal", c3).covariance, c3[:2, :2])
+    assert np.allclose(Point("v", [np.nan, np.nan, 5.0], "vertical", c3).covariance, [[3.0]])
+    assert np.allclose(Point("v", [None, None, 5.0], "vertical", [0.1, 0.2, 0.3]).covariance,
+                       [[0.09]])
+    assert np.allclose(Point("v", [None, None, 5.0], "vertical", 0.1).covariance, [[0.01]])
+    assert Point("v", [None, None, 5.0], "vertical").known == (2,)
+    with pytest.raises(InputError, match="horizontal control point needs finite known X, Y"):
+        Point("h", [1.0, None, 3.0], "horizontal")
+    with pytest.raises(InputError, match="vertical control point needs finite known Z"):
+        Point("v", [1.0, 2.0, None], "vertical")
+    with pytest.raises(InputError, match="positive definite"):
+        Point("v", [None, None, 5.0], "vertical", 0.0)
+    with pytest.raises(InputError, match="2 standard errors"):
+        Point("h", [1.0, 2.0, None], "horizontal", [0.1, 0.2, 0.3, 0.4])

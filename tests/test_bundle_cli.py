@@ -52,7 +52,8 @@ def test_example_end_to_end(tmp_path, capsys):
     assert doc["units"] == {"image": "mm", "image_sigma": "um", "ground": "m", "angles": "deg",
                             "angle_sigma": "arcsec"}
     assert doc["counts"] == {"photos": 8, "photos_fixed": 1, "cameras": 1, "control_points": 4,
-                             "control_points_fixed": 0, "pass_points": 68, "check_points": 2,
+                             "control_points_fixed": 0, "horizontal_control": 0, "vertical_control": 0,
+                             "pass_points": 68, "check_points": 2,
                              "image_observations": 175, "station_positions": 7, "attitudes": 4, "ranges": 2,
                              "surface_observations": 0}
     api = run_bundle_project(EXAMPLE / PROJECT)
@@ -232,6 +233,14 @@ CASES = {
     "negative-range": Case({RG: cell(0, "range", "-5")}, RG, L0, "range", ("not > 0",)),
     "empty-control-coordinate": Case({PT: cell(CTRL[0], "Z", "")}, PT, L0 + CTRL[0], "Z", ("empty cell",)),
     "half-empty-pass-point": Case({PT: where("role", "pass", "X", "12.5")}, PT, None, "Y", ("empty cell",)),
+    "horizontal-without-y": Case({PT: chain(cell(CTRL[0], "role", "horizontal"), cell(CTRL[0], "Y", ""),
+                                            cell(CTRL[0], "Z", ""))}, PT, L0 + CTRL[0], "Y",
+                                 ("empty cell", "horizontal control point needs its known X, Y")),
+    "vertical-sigma-zero": Case({PT: chain(add_columns(sX="", sY="", sZ=""), cell(CTRL[1], "role", "vertical"),
+                                           cell(CTRL[1], "sZ", "0"))}, PT, L0 + CTRL[1], "sZ", ("not > 0",)),
+    "vertical-with-sx": Case({PT: chain(add_columns(sX="", sY="", sZ=""), cell(CTRL[1], "role", "vertical"),
+                                        cell(CTRL[1], "sX", "0.1"))}, PT, L0 + CTRL[1], "sX",
+                             ("knows only Z", "leave sX empty")),
     "invalid-role": Case({PT: cell(0, "role", "contrl")}, PT, L0, "role", ("'contrl'",)),
     "bad-fixed-cell": Case({PH: chain(add_columns(fixed=""), cell(2, "fixed", "omega;height"))}, PH, L0 + 2, "fixed",
                            ("'omega;height'",)),
@@ -412,3 +421,37 @@ def test_misspelt_sigma_column_is_an_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"stations.csv:{header + 1}" in err and "'sXc'" in err
     assert not (tmp_path / "o.json").exists()
+
+
+def test_horizontal_and_vertical_control(tmp_path, capsys):
+    """Control rows turned horizontal (Z empty) and vertical (X, Y empty, own
+    σZ): listed with their role, dX, dY, dZ only for the known components,
+    counted, and σ taken component-wise from [points] sigma."""
+    h, v = CTRL[0], CTRL[1]
+    edits = chain(add_columns(sX="", sY="", sZ=""), cell(h, "role", "horizontal"), cell(h, "Z", ""),
+                  cell(v, "role", "vertical"), cell(v, "X", ""), cell(v, "Y", ""), cell(v, "sZ", "0.2"))
+    project = build(tmp_path, Case({PT: edits}))
+    js = tmp_path / "r.json"
+    rc, stdout, err = run_main(["adjust", str(project), "--json", str(js)], capsys)
+    assert rc == 0, err
+    p = load_bundle_project(project)
+    ids = [q.id for q in p.block.points]
+    _, rows = _split((EXAMPLE / PT).read_text())
+    hid, vid = rows[1 + h][0], rows[1 + v][0]
+    ph, pv = p.block.points[ids.index(hid)], p.block.points[ids.index(vid)]
+    assert ph.role == "horizontal" and np.isnan(ph.xyz[2]) and np.allclose(ph.covariance, np.diag([0.05, 0.05]) ** 2)
+    assert pv.role == "vertical" and np.all(np.isnan(pv.xyz[:2])) and np.allclose(pv.covariance, [[0.04]])
+    doc = json.loads(js.read_text())
+    c = doc["counts"]
+    assert (c["control_points"], c["horizontal_control"], c["vertical_control"]) == (len(CTRL) - 2, 1, 1)
+    pts = {q["point"]: q for q in doc["points"]}
+    assert pts[hid]["role"] == "horizontal" and pts[vid]["role"] == "vertical"
+    assert pts[hid]["dZ"] is None and pts[hid]["dX"] is not None and pts[hid]["dY"] is not None
+    assert pts[vid]["dX"] is None and pts[vid]["dY"] is None and pts[vid]["dZ"] is not None
+    # The free components are adjusted: the truth within a few σ.
+    truth = _truth()
+    for pid, j in ((hid, 2), (vid, 0), (vid, 1)):
+        q = pts[pid]
+        assert abs(q["XYZ"[j]] - truth[pid][j]) < 4 * q["s" + "XYZ"[j]]
+    assert "horizontal control 1, vertical control 1" in stdout
+    assert any(line.split()[:2] == [hid, "horizontal"] for line in stdout.splitlines())

@@ -31,7 +31,7 @@ from ..observations.camera_range import range_group
 from ..observations.image import image_group
 from ..observations.station import station_position_group
 from ._datum import diagnose
-from ._input import EO_COMPONENTS, IO_COMPONENTS, SURFACE_KINDS, BlockInput
+from ._input import CONTROL_ROLES, EO_COMPONENTS, IO_COMPONENTS, SURFACE_KINDS, BlockInput
 
 STATIONS, POINTS, CAMERAS = "stations", "points", "cameras"
 #: Ground points named by surface observations: a set of their own, not eliminated.
@@ -92,8 +92,11 @@ class BundleResult:
         Of the major axis [rad]: azimuth clockwise from +Y (north) towards +X
         (east), elevation above the X–Y plane. NaN for fixed points.
     control_ids : list of str
+        Control points of every role ("control", "horizontal", "vertical").
     control_known, control_residuals : ndarray (c, 3)
-        Given coordinates of the control points, and adjusted minus given.
+        Given coordinates of the control points, and adjusted minus given;
+        NaN in the components a horizontal (Z) or vertical (X, Y) control
+        point does not know.
     check_ids : list of str
     check_known, check_computed, check_errors : ndarray (c, 3)
         Known coordinates, intersected coordinates, and computed − known.
@@ -494,7 +497,8 @@ def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
     adj = [p for p in block.points if p.role != "check" and touched(p)]
     for p in block.points:
         if p.role != "check" and not touched(p):
-            notes.append(f"{p.role} point {p.id} is not observed and is left out")
+            kind = f"{p.role} control" if p.role in ("horizontal", "vertical") else f"{p.role} point"
+            notes.append(f"{kind} {p.id} is not observed and is left out")
     if not adj:
         raise InputError("no control or pass point is observed: there is nothing to adjust")
     checks = [p for p in block.points if p.role == "check"]
@@ -508,17 +512,18 @@ def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
     in_adj = np.array([pt in pt_pos for pt in obs.point], dtype=bool)
     o_pt = np.array([pt_pos.get(pt, -1) for pt in obs.point], dtype=np.intp)
 
-    # Approximate coordinates of pass points without them: intersection from
-    # the approximate orientations.
+    # Approximate coordinates of pass points without them, and of the unknown
+    # components of horizontal (Z) and vertical (X, Y) control: intersection
+    # from the approximate orientations.
     xyz0 = np.array([p.xyz for p in adj]).reshape(-1, 3)
-    known_z = [p.xyz[2] for p in block.points if np.all(np.isfinite(p.xyz))]
+    known_z = [p.xyz[2] for p in block.points if np.isfinite(p.xyz[2])]
     z_ref = float(np.mean(known_z)) if known_z else 0.0
-    missing = ~np.all(np.isfinite(xyz0), axis=1)
+    missing = ~np.isfinite(xyz0)
     if missing.any():
         dirs = ray_directions(eo0[o_ph[in_adj]], io0[o_cam[in_adj]], obs.xy[in_adj])
         approx = linear_intersection(eo0[o_ph[in_adj], :3], dirs, o_pt[in_adj], len(adj), z_ref)
         xyz0[missing] = approx[missing]
-        still = missing & ~np.all(np.isfinite(xyz0), axis=1)
+        still = ~np.all(np.isfinite(xyz0), axis=1)
         if still.any():
             raise InputError(f"point '{adj[int(np.flatnonzero(still)[0])].id}' has no approximate coordinates "
                              "and no image observations to intersect it from")
@@ -527,7 +532,8 @@ def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
     problem = Problem(sigma0=sigma0)
     problem.add_parameters(STATIONS, eo0.copy(), ids=[p.id for p in photos], components=EO_COMPONENTS,
                            fixed=np.array([p.fixed for p in photos]))
-    fixed_pts = np.array([[p.role == "control" and p.covariance is None] * 3 for p in adj], dtype=bool).reshape(-1, 3)
+    fixed_pts = np.array([[p.is_control and p.covariance is None and j in p.known for j in range(3)] for p in adj],
+                         dtype=bool).reshape(-1, 3)
     sets = [s for s in (POINTS, SURVEY) if members[s]]
     for s in sets:
         m = members[s]
@@ -549,11 +555,15 @@ def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
             ids=[f"{obs.photo[k]}/{obs.point[k]}" for k in rows], name=name, points=s))
         image_groups.append((name, rows))
     for s in sets:
-        weighted = [k for k in members[s] if adj[k].weighted]
-        if weighted:
-            problem.add_prior(s, [location[k][1] for k in weighted], np.array([adj[k].xyz for k in weighted]),
-                              np.array([adj[k].covariance for k in weighted]),
-                              name="ground control" if s == POINTS else f"ground control of {s}")
+        for role, comps in CONTROL_ROLES.items():
+            weighted = [k for k in members[s] if adj[k].weighted and adj[k].role == role]
+            if not weighted:
+                continue
+            what = "ground control" if role == "control" else f"{role} control"
+            problem.add_prior(s, [location[k][1] for k in weighted],
+                              np.array([adj[k].xyz[list(comps)] for k in weighted]),
+                              np.array([adj[k].covariance for k in weighted]), components=list(comps),
+                              name=what if s == POINTS else f"{what} of {s}")
     wcam = [k for k, c in enumerate(cams) if c.mode == "weighted"]
     if wcam:
         problem.add_prior(CAMERAS, wcam, io0[wcam], np.array([cams[k].covariance for k in wcam]),
@@ -609,7 +619,7 @@ def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
     except RankDeficiencyError as exc:
         places = [("photo", p.id, problem.parameter_sets[STATIONS].values[k, :3]) for k, p in enumerate(photos)]
         places += [("point", adj[k].id, problem.parameter_sets[s].values[b]) for k, (s, b) in enumerate(location)
-                   if adj[k].role == "control"]
+                   if adj[k].is_control]
         raise diagnose(problem, exc, stations=STATIONS, points=sets, places=places,
                        describe_block=describe_block) from None
 
@@ -639,7 +649,7 @@ def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
     pt_flag = per_point({s: per_block(s, flagged, False) for s in sets}, (3,))
     pt_last = per_point({s: per_block(s, last) for s in sets}, (3,))
     axes, vecs, az, el = error_ellipsoids(pt_cov)
-    ctrl = [k for k, p in enumerate(adj) if p.role == "control"]
+    ctrl = [k for k, p in enumerate(adj) if p.is_control]
 
     # Check points: intersected with the adjusted orientations held; σ of
     # the result from its own image coordinates and, propagated, from the
@@ -700,11 +710,14 @@ def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
     img_res = np.zeros((len(obs.xy), 2))
     for name, rows in image_groups:
         img_res[rows] = res.residuals[name]
-    known = np.array([adj[k].xyz for k in ctrl]).reshape(-1, 3)
+    known = np.array([[adj[k].xyz[j] if j in adj[k].known else np.nan for j in range(3)]
+                      for k in ctrl]).reshape(-1, 3)
+    n_role = {r: sum(adj[k].role == r for k in ctrl) for r in CONTROL_ROLES}
     counts = {
         "photos": len(photos), "photos_fixed": int(sum(p.fixed.all() for p in photos)),
-        "cameras": len(cams), "control_points": len(ctrl),
-        "control_points_fixed": int(sum(adj[k].covariance is None for k in ctrl)),
+        "cameras": len(cams), "control_points": n_role["control"],
+        "control_points_fixed": int(sum(adj[k].covariance is None for k in ctrl if adj[k].role == "control")),
+        "horizontal_control": n_role["horizontal"], "vertical_control": n_role["vertical"],
         "pass_points": sum(p.role == "pass" for p in adj), "check_points": len(check_ids),
         "image_observations": int(sel.size),
         "station_positions": 0 if block.stations is None else len(block.stations),

@@ -19,7 +19,9 @@ from ..errors import InputError
 EO_COMPONENTS = ("X_c", "Y_c", "Z_c", "omega", "phi", "kappa")
 #: Components of a camera's interior orientation.
 IO_COMPONENTS = ("x_p", "y_p", "f")
-ROLES = ("control", "pass", "check")
+ROLES = ("control", "horizontal", "vertical", "pass", "check")
+#: Control roles and the components (0 X, 1 Y, 2 Z) each holds known.
+CONTROL_ROLES = {"control": (0, 1, 2), "horizontal": (0, 1), "vertical": (2,)}
 
 
 def _cov3(value, what: str, n: int = 3) -> np.ndarray:
@@ -110,20 +112,29 @@ class Point:
     xyz : array (3,) or None
         Known coordinates (control and check points) or approximations (pass
         points; None or NaN: computed by intersection from the approximate
-        orientations) [m].
-    role : {"control", "pass", "check"}
+        orientations) [m]. For horizontal and vertical control the unknown
+        components (Z, resp. X and Y) may be None or NaN (approximated by
+        intersection, like a pass point); finite ones are taken as
+        approximations.
+    role : {"control", "horizontal", "vertical", "pass", "check"}
         Control points enter the adjustment with their known coordinates
-        (weighted by ``covariance``, Eq. 2.26, or held fixed when it is None);
-        check points are left out and intersected afterwards from their image
-        coordinates with the adjusted orientations.
-    covariance : array (3,) of σ or (3, 3), optional
-        Of the known coordinates [m, m²]. For a check point it enters the σ of
-        its true error.
+        (weighted by ``covariance``, Eq. 2.26, or held fixed when it is None):
+        all three for ``"control"``, X and Y for ``"horizontal"``, Z for
+        ``"vertical"``; the other components are unknowns like those of a
+        pass point. Check points are left out and intersected afterwards from
+        their image coordinates with the adjusted orientations.
+    covariance : optional
+        Of the known coordinates [m, m²]: σ (3,) or (3, 3) for control and
+        check points; for horizontal control σ (2,) or (2, 2) of X, Y, for
+        vertical control σ (scalar or (1,)) or (1, 1) of Z. A (3,) σ or a
+        (3, 3) covariance is also accepted for those two, of which the block
+        of the known components is used. Stored as the covariance of the known
+        components only. For a check point it enters the σ of its true error.
     """
 
     id: str
     xyz: Sequence[float] | np.ndarray | None
-    role: Literal["control", "pass", "check"] = "pass"
+    role: Literal["control", "horizontal", "vertical", "pass", "check"] = "pass"
     covariance: Sequence[float] | np.ndarray | None = None
 
     def __post_init__(self) -> None:
@@ -131,17 +142,41 @@ class Point:
         if self.role not in ROLES:
             raise InputError(f"point '{self.id}': role must be one of {', '.join(ROLES)}, got {self.role!r}")
         xyz = np.full(3, np.nan) if self.xyz is None else np.asarray(self.xyz, dtype=float).reshape(3)
-        if self.role != "pass" and not np.all(np.isfinite(xyz)):
+        known = self.known
+        if self.role in ("horizontal", "vertical"):
+            if not np.all(np.isfinite(xyz[list(known)])):
+                raise InputError(f"point '{self.id}': a {self.role} control point needs finite known "
+                                 f"{', '.join('XYZ'[j] for j in known)}")
+        elif self.role != "pass" and not np.all(np.isfinite(xyz)):
             raise InputError(f"point '{self.id}': a {self.role} point needs finite known coordinates")
-        if np.any(np.isfinite(xyz)) and not np.all(np.isfinite(xyz)):
+        elif np.any(np.isfinite(xyz)) and not np.all(np.isfinite(xyz)):
             raise InputError(f"point '{self.id}': give all three coordinates or none")
         self.xyz = xyz
         if self.covariance is not None:
-            self.covariance = _cov3(self.covariance, f"point '{self.id}'")
+            n = len(known)
+            a = np.asarray(self.covariance, dtype=float)
+            if n < 3:
+                if a.shape == (3,):
+                    a = a[list(known)]
+                elif a.shape == (3, 3):
+                    a = a[np.ix_(known, known)]
+                elif n == 1 and a.shape == ():
+                    a = a.reshape(1)
+            self.covariance = _cov3(a, f"point '{self.id}'", n)
+
+    @property
+    def known(self) -> tuple[int, ...]:
+        """Components (0 X, 1 Y, 2 Z) whose values are known: those held or
+        weighted for control, all three for check points, none for pass points."""
+        return CONTROL_ROLES.get(self.role, (0, 1, 2) if self.role == "check" else ())
+
+    @property
+    def is_control(self) -> bool:
+        return self.role in CONTROL_ROLES
 
     @property
     def weighted(self) -> bool:
-        return self.role == "control" and self.covariance is not None
+        return self.is_control and self.covariance is not None
 
 
 def _ids(values: Sequence, n: int, what: str) -> list[str]:

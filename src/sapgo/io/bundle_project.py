@@ -34,7 +34,9 @@ Example (``examples/block/project.toml``)::
     sigma = [0.05, 0.05, 0.05]  # default σ of control coordinates; or fixed = true
     check_sigma = [0.01, 0.01, 0.01]  # optional: σ of the known check coordinates
     # A row's own sX, sY, sZ (and rXY, rXZ, rYZ) take precedence; pass points
-    # may leave X, Y, Z empty (approximated by intersection).
+    # may leave X, Y, Z empty (approximated by intersection). Role
+    # horizontal: X, Y known (sX, sY, rXY), Z may be empty; role vertical:
+    # Z known (sZ), X, Y may be empty; sigma applies component-wise.
 
     [image_coordinates]
     file = "image.csv"      # photo, point, x, y, [sx, sy], [rxy]
@@ -80,7 +82,7 @@ import numpy as np
 
 from ..bundle import (SURFACE_KINDS, AttitudePriors, BlockInput, BundleResult, Camera, ImageObservations, Photo,
                       Point, Ranges, StationPriors, SurfaceObservations, adjust)
-from ..bundle._input import EO_COMPONENTS, ROLES
+from ..bundle._input import CONTROL_ROLES, EO_COMPONENTS, ROLES
 from ..errors import DatumError, InputError
 from .tables import Table, read_table
 from .manifest import check_keys as _check_keys
@@ -380,20 +382,37 @@ def _read_points(doc: dict, path: Path, fg: float) -> tuple[Table, list[Point], 
         cells = [t.rows[i][c] for c in ("X", "Y", "Z")]
         if role == "pass" and all(c == "" for c in cells):
             continue                                   # approximated by intersection
+        known = CONTROL_ROLES.get(role, (0, 1, 2))
         for j, c in enumerate(("X", "Y", "Z")):
-            if cells[j] == "":
+            if cells[j] == "" and j in known:
                 raise t.error(i, c, "empty cell; a number was expected" + (
-                    " (leave X, Y and Z all empty to have a pass point intersected)" if role == "pass" else ""))
-        xyz[i] = _row_numbers(t, i, ("X", "Y", "Z"))
+                    " (leave X, Y and Z all empty to have a pass point intersected)" if role == "pass" else
+                    f" (a {role} control point needs its known {', '.join('XYZ'[k] for k in known)})"
+                    if role in ("horizontal", "vertical") else ""))
+        cols = tuple(c for c, text in zip(("X", "Y", "Z"), cells) if text != "")
+        xyz[i, ["XYZ".index(c) for c in cols]] = _row_numbers(t, i, cols)
     xyz *= fg
-    ctrl = [i for i, r in enumerate(roles) if r == "control"]
     chk = [i for i, r in enumerate(roles) if r == "check"]
-    why = "give the control σ (sigma = [sX, sY, sZ] in [points], or columns sX, sY, sZ) or fixed = true"
-    ccov = _row_covariances(t, ctrl, ("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"), sigma, fg,
-                            fallback=None if fixed else why)
+    why = "give the control σ (sigma = [sX, sY, sZ] in [points], or columns {}) or fixed = true"
+    cov: dict[int, np.ndarray | None] = {}
+    for role, known in CONTROL_ROLES.items():
+        rows = [i for i, r in enumerate(roles) if r == role]
+        if not rows:
+            continue
+        sig_cols = tuple(_SIG3[j] for j in known)
+        corr_cols = tuple(_COR3[k] for k, (a, b) in enumerate(((0, 1), (0, 2), (1, 2))) if a in known and b in known)
+        for i in rows:
+            for col in _SIG3 + _COR3:
+                if col not in sig_cols + corr_cols and t.has(col) and t.rows[i].get(col, "") != "":
+                    raise t.error(i, col, f"a {role} control point knows only "
+                                  f"{', '.join('XYZ'[j] for j in known)}; leave {col} empty")
+        got = _row_covariances(t, rows, sig_cols, corr_cols,
+                               None if sigma is None else [sigma[j] for j in known], fg,
+                               fallback=None if fixed else why.format(", ".join(sig_cols)))
+        cov.update(zip(rows, got))
     kcov = _row_covariances(t, chk, ("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"), check_sigma, fg)
-    cov: dict[int, np.ndarray | None] = dict(zip(ctrl, ccov)) | dict(zip(chk, kcov))
-    points = [Point(pid, None if np.isnan(xyz[i, 0]) else xyz[i], roles[i], cov.get(i)) for i, pid in enumerate(ids)]
+    cov |= dict(zip(chk, kcov))
+    points = [Point(pid, None if np.all(np.isnan(xyz[i])) else xyz[i], roles[i], cov.get(i)) for i, pid in enumerate(ids)]
     return t, points, {pid: i for i, pid in enumerate(ids)}
 
 

@@ -86,8 +86,9 @@ def bundle_summary(project: BundleProject, result: BundleResult) -> dict[str, An
                                "elevation": float(np.degrees(result.ellipsoid_elevation[j]))},
                  "flagged": [c for c, f in zip("XYZ", result.points_flagged[j]) if f]}
         if pid in ctrl_pos:
+            # Adjusted − given, for the known components only (None otherwise).
             d = result.control_residuals[ctrl_pos[pid]] / fg
-            entry.update({"dX": d[0], "dY": d[1], "dZ": d[2]})
+            entry.update({k: float(v) if np.isfinite(v) else None for k, v in zip(("dX", "dY", "dZ"), d)})
         points.append(entry)
     checks = []
     for c, pid in enumerate(result.check_ids):
@@ -175,8 +176,10 @@ def bundle_text_report(summary: dict[str, Any], corrections: bool = False) -> st
     c = summary["counts"]
     w("\nBLOCK\n")
     w(f"  photos {c['photos']} ({c['photos_fixed']} fixed), cameras {c['cameras']}, control points "
-      f"{c['control_points']} ({c['control_points_fixed']} fixed), pass points {c['pass_points']}, "
-      f"check points {c['check_points']}\n")
+      f"{c['control_points']} ({c['control_points_fixed']} fixed), "
+      + (f"horizontal control {c['horizontal_control']}, vertical control {c['vertical_control']}, "
+         if c.get("horizontal_control") or c.get("vertical_control") else "")
+      + f"pass points {c['pass_points']}, check points {c['check_points']}\n")
     w(f"  image points {c['image_observations']}, station positions {c['station_positions']}, attitudes "
       f"{c['attitudes']}, ranges {c['ranges']}, surface observations {c['surface_observations']}\n")
     w(f"  observations {summary['n_observations']}, unknowns {summary['n_unknowns']}, redundancy "
@@ -225,22 +228,24 @@ def bundle_text_report(summary: dict[str, Any], corrections: bool = False) -> st
 
     w(f"\nGROUND POINTS ± σ [{gu}] and error ellipsoids (1σ semi-axes a ≥ b ≥ c; azimuth and elevation of a "
       "in degrees)\n")
-    w(f"  {'point':>8} {'role':<7} {'X':>12} {'Y':>12} {'Z':>10} {'σX':>7} {'σY':>7} {'σZ':>7}"
+    rw = max([7] + [len(p["role"]) for p in summary["points"]])
+    w(f"  {'point':>8} {'role':<{rw}} {'X':>12} {'Y':>12} {'Z':>10} {'σX':>7} {'σY':>7} {'σZ':>7}"
       f"  {'a':>7} {'b':>7} {'c':>7} {'az':>6} {'el':>5}\n")
     for p in summary["points"]:
         if p["fixed"]:
-            w(f"  {p['point']:>8} {p['role']:<7} {p['X']:12.3f} {p['Y']:12.3f} {p['Z']:10.3f} {'fixed':>23}\n")
+            w(f"  {p['point']:>8} {p['role']:<{rw}} {p['X']:12.3f} {p['Y']:12.3f} {p['Z']:10.3f} {'fixed':>23}\n")
             continue
         e = p["ellipsoid"]
         mark = "*" if p["flagged"] else " "
-        w(f"  {p['point']:>8} {p['role']:<7} {p['X']:12.3f} {p['Y']:12.3f} {p['Z']:10.3f} {p['sX']:7.3f}"
+        w(f"  {p['point']:>8} {p['role']:<{rw}} {p['X']:12.3f} {p['Y']:12.3f} {p['Z']:10.3f} {p['sX']:7.3f}"
           f" {p['sY']:7.3f} {p['sZ']:7.3f}{mark} {e['semi_axes'][0]:7.3f} {e['semi_axes'][1]:7.3f}"
           f" {e['semi_axes'][2]:7.3f} {e['azimuth']:6.1f} {e['elevation']:5.1f}\n")
     ctrl = [p for p in summary["points"] if "dX" in p]
     if ctrl:
         w(f"\nCONTROL POINTS: adjusted − given [{gu}]\n")
         for p in ctrl:
-            w(f"  {p['point']:>8} {p['dX']:9.3f} {p['dY']:9.3f} {p['dZ']:9.3f}\n")
+            w(f"  {p['point']:>8} " + " ".join("        —" if p[k] is None else f"{p[k]:9.3f}"
+                                               for k in ("dX", "dY", "dZ")) + "\n")
     if summary["surface_observations"]:
         w(f"\nSURFACE OBSERVATIONS: residuals (computed − observed; angles in arc-seconds, lengths in {gu})\n")
         w(f"  {'kind':<18} {'points':<24} {'value':>14} {'σ':>8} {'residual':>9} {'v/σ':>6}\n")
