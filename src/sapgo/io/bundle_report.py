@@ -10,7 +10,6 @@ and the true errors at the check points.
 
 from __future__ import annotations
 
-import csv
 import io
 from typing import Any
 
@@ -21,6 +20,7 @@ from ..bundle import EO_COMPONENTS, IO_COMPONENTS, BundleResult
 from ..geometry import format_dms, rad_to_arcsec
 from ..statistics import variance_factor_test
 from .bundle_project import BundleProject
+from .report import csv_table as _csv
 from .report import verdict_lines
 
 __all__ = ["bundle_csv_tables", "bundle_summary", "bundle_text_report", "to_json"]
@@ -266,16 +266,6 @@ def bundle_text_report(summary: dict[str, Any], corrections: bool = False) -> st
         w(f"  rms of error/σ: {np.sqrt(np.mean(z[:, 0] ** 2)):.2f} {np.sqrt(np.mean(z[:, 1] ** 2)):.2f} "
           f"{np.sqrt(np.mean(z[:, 2] ** 2)):.2f} (expected about 1)\n")
     return out.getvalue()
-
-
-def _csv(rows: list[dict[str, Any]], columns: list[str]) -> str:
-    buf = io.StringIO()
-    wr = csv.writer(buf, lineterminator="\n")
-    wr.writerow(columns)
-    for r in rows:
-        wr.writerow(["" if r.get(c) is None else f"{r[c]:.10g}" if isinstance(r[c], float) else r[c]
-                     for c in columns])
-    return buf.getvalue()
 
 
 def bundle_csv_tables(summary: dict[str, Any], result: BundleResult, project: BundleProject) -> dict[str, str]:

@@ -2,10 +2,23 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 from typing import Any
 
 import numpy as np
+
+
+def csv_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
+    """CSV text with a header; floats to 10 significant digits, None as an empty cell."""
+    buf = io.StringIO()
+    wr = csv.writer(buf, lineterminator="\n")
+    wr.writerow(columns)
+    for r in rows:
+        wr.writerow(["" if r.get(c) is None else f"{r[c]:.10g}" if isinstance(r[c], float) else r[c]
+                     for c in columns])
+    return buf.getvalue()
 
 
 def verdict_lines(summary: dict[str, Any]) -> str:

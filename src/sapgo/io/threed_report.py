@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import io
 from typing import Any
 
@@ -12,6 +11,7 @@ from .. import __version__
 from ..geometry import format_dms, rad_to_arcsec
 from ..statistics import variance_factor_test
 from ..threed import PARAMETERS, ThreedResult
+from .report import csv_table as _csv
 from .report import verdict_lines
 from .threed_project import ThreedProject
 
@@ -175,15 +175,6 @@ def threed_text_report(summary: dict[str, Any], corrections: bool = False) -> st
         for c in summary["check_points"]:
             w(f"  {c['point']:>8} {c['dX']:8.1f} {c['dY']:8.1f} {c['dZ']:8.1f}   {c['zX']:6.2f} {c['zY']:6.2f} {c['zZ']:6.2f}\n")
     return out.getvalue()
-
-
-def _csv(rows: list[dict[str, Any]], columns: list[str]) -> str:
-    buf = io.StringIO()
-    wr = csv.writer(buf, lineterminator="\n")
-    wr.writerow(columns)
-    for r in rows:
-        wr.writerow([f"{r[c]:.10g}" if isinstance(r[c], float) else r[c] for c in columns])
-    return buf.getvalue()
 
 
 def threed_csv_tables(summary: dict[str, Any]) -> dict[str, str]:
