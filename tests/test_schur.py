@@ -176,3 +176,35 @@ def test_band_inverse_is_the_inverse_inside_the_band():
         zb = _band_inverse(cholesky_banded(ab, lower=True), block=block)
         for k in range(b + 1):
             np.testing.assert_allclose(zb[k, :n - k], np.diag(Z, -k), rtol=1e-12, atol=1e-15)
+
+
+def test_sigma_reused_far_from_convergence_and_exact_where_it_decides(monkeypatch):
+    """Large reduced systems reuse σ from an earlier iteration while the
+    corrections are far from negligible: the steps, the solution and σ are
+    those of recomputing σ in every iteration, every ratio that could stop
+    the iteration is exact, and the reused ones are close to the exact ones."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from blocks import block_problem, make_block
+
+    from sapgo.lsq import _linear
+    b = make_block(strips=6, photos=20, spacing_px=4)
+    kw = dict(sigma0_rtol=None, correction_tol=1e-6)
+    monkeypatch.setattr(_linear.SchurSystem, "EIGH_LIMIT", 0)
+    lazy = solve(block_problem(b, seed=3, start_noise=2.0)[0], **kw)
+    monkeypatch.setattr(_linear.SchurSystem, "cheap_covariance", True)
+    exact = solve(block_problem(b, seed=3, start_noise=2.0)[0], **kw)
+    assert lazy.status == exact.status == "converged"
+    assert len(lazy.history) == len(exact.history)
+    np.testing.assert_allclose(lazy.x, exact.x, rtol=1e-12, atol=1e-9)  # the same steps
+    np.testing.assert_allclose(lazy.std("points"), exact.std("points"), rtol=1e-9)
+    flags = [it.ratio_estimated for it in lazy.history[1:]]
+    assert any(flags) and not flags[0] and not flags[-1]
+    assert not any(it.ratio_estimated for it in exact.history)
+    for a, e in zip(lazy.history[1:], exact.history[1:]):
+        if a.ratio_estimated:
+            assert a.max_correction_ratio > 10 * kw["correction_tol"]
+            assert a.max_correction_ratio == pytest.approx(e.max_correction_ratio, rel=0.1)
+        else:
+            assert a.max_correction_ratio == pytest.approx(e.max_correction_ratio, rel=1e-9)

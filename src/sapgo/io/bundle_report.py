@@ -118,6 +118,7 @@ def bundle_summary(project: BundleProject, result: BundleResult) -> dict[str, An
         entry = {"iteration": it.number, "sigma0": it.sigma0 / fs,
                  "max_correction_ratio": None if it.corrections is None else it.max_correction_ratio}
         if it.corrections is not None:
+            entry["max_correction_ratio_estimated"] = it.ratio_estimated
             entry["corrections"] = corrections(it.corrections)
         history.append(entry)
     surface = []
@@ -190,7 +191,8 @@ def bundle_text_report(summary: dict[str, Any], corrections: bool = False) -> st
     w(f"  {'iter':>4}  {'σ0 [' + su + ']':>12}  {'max |Δ|/σ':>10}\n")
     for it in summary["iterations"]:
         r = it["max_correction_ratio"]
-        w(f"  {it['iteration']:>4}  {it['sigma0']:>12.4f}  {'' if r is None else f'{r:10.3g}':>10}\n")
+        rs = "" if r is None else ("≈" if it.get("max_correction_ratio_estimated") else "") + f"{r:.3g}"
+        w(f"  {it['iteration']:>4}  {it['sigma0']:>12.4f}  {rs:>10}\n")
         if corrections and "corrections" in it:
             cor = it["corrections"]
             for pid, vals in cor["stations"].items():
@@ -200,6 +202,9 @@ def bundle_text_report(summary: dict[str, Any], corrections: bool = False) -> st
             for cid, vals in cor["cameras"].items():
                 w(f"        camera {cid:<7} " + "  ".join(f"{k} {v:+.4g}" for k, v in vals.items()) + "\n")
     w(f"  {summary['status'].replace('_', ' ')}: {summary['message']}\n")
+    if any(it.get("max_correction_ratio_estimated") for it in summary["iterations"]):
+        w("  (≈: judged by σ of an earlier iteration — a large block; σ is recomputed wherever the ratio\n"
+          "   comes near the stopping tolerance, so every stopping decision uses the current σ)\n")
     if corrections:
         w(f"  (corrections: X_c, Y_c, Z_c and points in {gu}; ω, φ, κ in arc-seconds; cameras in {iu})\n")
 

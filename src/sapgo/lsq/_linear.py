@@ -89,9 +89,9 @@ class _BandQ:
     inverse); any other product through banded solves.
     """
 
-    def __init__(self, cb: np.ndarray, perm: np.ndarray, d: np.ndarray) -> None:
+    def __init__(self, cb: np.ndarray, perm: np.ndarray, d: np.ndarray, cliques: list | None = None) -> None:
         from scipy.linalg import cho_solve_banded
-        self.cb, self.perm, self.d = cb, perm, d
+        self.cb, self.perm, self.d, self.cliques = cb, perm, d, cliques
         self.pos = np.empty_like(perm)
         self.pos[perm] = np.arange(perm.size)
         self.shape = (perm.size, perm.size)
@@ -108,6 +108,12 @@ class _BandQ:
 
     def diag(self) -> np.ndarray:
         return self.zb[0, self.pos] * self.d ** 2
+
+    def clique(self, g: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Q among the reduced columns ``cols`` (n, w) of rows ``rows`` of
+        coupling group ``g`` — one gather through the cached band index."""
+        dc = self.d[cols]
+        return self.zb.reshape(-1)[self.cliques[g][rows]] * dc[:, :, None] * dc[:, None, :]
 
     def times(self, B: np.ndarray) -> np.ndarray:
         B = np.asarray(B, dtype=float)
@@ -128,7 +134,7 @@ def _band_inverse(cb: np.ndarray, block: int = 256) -> np.ndarray:
     """
     from scipy.linalg import solve_triangular
     b, n = cb.shape[0] - 1, cb.shape[1]
-    zb = np.zeros_like(cb)
+    zb = np.zeros(cb.shape)  # C order: gathered through flat indices
 
     def dense_lower(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         dd = rows[:, None] - cols[None, :]
@@ -267,9 +273,10 @@ class SchurCovariance:
                     continue
                 pos = self.pos_in[points[chunk]]
                 cc = pc[pos]
-                Qs = self.Q.take(*np.broadcast_arrays(cc[:, :, None], cc[:, None, :]))
+                Qs = (self.Q.clique(g, pos, cc) if getattr(self.Q, "cliques", None) is not None
+                      else self.Q.take(*np.broadcast_arrays(cc[:, :, None], cc[:, None, :])))
                 Gp = G[pos]
-                out[chunk] += np.einsum("pkw,pwv,plv->pkl", Gp, Qs, Gp)
+                out[chunk] += (Gp @ Qs) @ np.swapaxes(Gp, 1, 2)
         return out
 
     def diag(self) -> np.ndarray:
@@ -319,6 +326,10 @@ class DenseSystem:
     defect instead of raising it, since the damped step is defined anyway;
     the system at the solution is always built strictly.
     """
+
+    #: The covariance costs little beside the factorisation (it is formed
+    #: from the SVD): the solver recomputes σ in every iteration.
+    cheap_covariance = True
 
     def __init__(self, problem: Problem, labels: list[str], rcond: float, strict: bool = True) -> None:
         if not self._linearize(problem, labels, strict):
@@ -396,6 +407,13 @@ class SchurSystem:
     #: eigendecomposition (exact rank and condition); larger ones by Cholesky.
     EIGH_LIMIT = 600
 
+    @property
+    def cheap_covariance(self) -> bool:
+        """σ of every camera and point cost about as much as the step itself
+        beyond the eigendecomposition's size: the solver then reuses σ from
+        an earlier iteration while the corrections are far from negligible."""
+        return self.nR <= self.EIGH_LIMIT
+
     def __init__(self, problem: Problem, labels: list[str], rcond: float, strict: bool = True) -> None:
         from scipy import sparse
         E = problem.eliminated
@@ -415,6 +433,15 @@ class SchurSystem:
         bi, ci = np.nonzero(freeE)
         epos[colE[freeE], 0], epos[colE[freeE], 1] = bi, ci
         self.rpos, self.epos, self.colE, self.freeE, self.nR = rpos, epos, colE, freeE, nR
+        # Parameter block (set and row) of every reduced unknown, for the ordering.
+        blk, nb = np.empty(nR, dtype=np.intp), 0
+        for s, u in index.items():
+            if s != E:
+                rows, comps = np.nonzero(u.reshape(u.shape[0], -1) >= 0)
+                blk[rpos[u.reshape(u.shape[0], -1)[rows, comps]]] = nb + rows
+                nb += u.shape[0]
+        used, blk = np.unique(blk, return_inverse=True)
+        self._reduced_blocks, self.NEE_shape = (blk.astype(np.intp), used.size), nE
 
         n_obs = problem.n_observations()
         r = np.empty(n_obs)
@@ -528,8 +555,8 @@ class SchurSystem:
     def _cached_ordering(self, problem: Problem, NRR) -> tuple[np.ndarray, int] | None:
         """The ordering depends only on which blocks observations touch, the
         same in every iteration: computed once per problem."""
-        key = (tuple(id(g) for g in problem.groups), self.nR, NRR.nnz,
-               tuple(c.shape for _, c, _ in self.coupling))
+        key = (tuple(id(g) for g in problem.groups), self.nR, hash(NRR.indptr.tobytes()),
+               hash(NRR.indices.tobytes()), tuple(hash(c.tobytes()) for _, c, _ in self.coupling))
         cache = getattr(problem, "_schur_ordering", None)
         if cache is None or cache[0] != key:
             cache = [key, self._ordering(NRR)]
@@ -540,63 +567,91 @@ class SchurSystem:
     def _ordering(self, NRR) -> tuple[np.ndarray, int] | None:
         """The narrowest of the given, the reverse Cuthill–McKee and the
         Fiedler order of S's pattern, and its bandwidth, when the band is
-        narrow enough to pay (a quarter of the reduced size)."""
+        narrow enough to pay (a quarter of the reduced size).
+
+        Ordered by parameter block (an exposure station's six unknowns stay
+        together), on the block graph: a point couples every pair of its
+        blocks, so that graph is Bᵀ B for the point–block incidence B — far
+        smaller than the unknown-level pattern.
+        """
         from scipy import sparse
         from scipy.sparse.csgraph import reverse_cuthill_mckee
-        nR = self.nR
-        rows, cols = [NRR.tocoo().row], [NRR.tocoo().col]
-        for _, c, _ in self.coupling:
-            rows.append(np.repeat(c, c.shape[1], axis=1).ravel())
-            cols.append(np.tile(c, (1, c.shape[1])).ravel())
-        r, c = np.concatenate(rows), np.concatenate(cols)
-        pattern = sparse.csr_matrix((np.ones(r.size), (r, c)), shape=(nR, nR))
-        pattern.data[:] = 1.0
+        blk, nb = self._reduced_blocks
+        coo = NRR.tocoo()
+        inc = [sparse.csr_matrix((np.ones(c.size), (np.repeat(P, c.shape[1]), blk[c].ravel())),
+                                 shape=(self.NEE_shape, nb)) for P, c, _ in self.coupling]
+        pattern = sparse.csr_matrix((np.ones(coo.nnz), (blk[coo.row], blk[coo.col])), shape=(nb, nb))
+        for B in inc:
+            pattern = pattern + (B.T @ B)
+        pattern = pattern.tocoo()
+        pattern = sparse.csr_matrix((np.ones(pattern.nnz), (pattern.row, pattern.col)), shape=(nb, nb))
+        pr, pc = pattern.nonzero()
+        size = np.bincount(blk, minlength=nb)
 
-        def bandwidth(perm: np.ndarray) -> int:
-            pos = np.empty_like(perm)
-            pos[perm] = np.arange(nR)
-            return int(np.max(np.abs(pos[r] - pos[c]))) if r.size else 0
+        def bandwidth(order: np.ndarray) -> int:
+            start = np.empty(nb, dtype=np.intp)
+            start[order] = np.cumsum(size[order]) - size[order]
+            hi, lo = np.where(start[pr] >= start[pc], pr, pc), np.where(start[pr] >= start[pc], pc, pr)
+            return int(np.max(start[hi] + size[hi] - 1 - start[lo])) if pr.size else 0
         # The order the parameters were given in (a flight plan's, often)
         # competes with the two graph orderings.
-        orders = [np.arange(nR, dtype=np.intp),
+        orders = [np.arange(nb, dtype=np.intp),
                   np.asarray(reverse_cuthill_mckee(pattern.astype(np.int8), symmetric_mode=True), dtype=np.intp)]
         fiedler = _spectral_order(pattern)
         if fiedler is not None:
             orders.append(fiedler)
         widths = [bandwidth(o) for o in orders]
         k = int(np.argmin(widths))
-        return (orders[k], widths[k]) if widths[k] <= nR // 4 else None
+        if widths[k] > self.nR // 4:
+            return None
+        rank = np.empty(nb, dtype=np.intp)
+        rank[orders[k]] = np.arange(nb)
+        return np.argsort(rank[blk], kind="stable").astype(np.intp), widths[k]
+
+    def _band_index(self) -> list:
+        """Where N_RR's lower entries and each point's clique of lower pairs
+        land in the band storage of S, and where each clique's full w×w
+        block sits in the band of S⁻¹ (``zb[|i−j|, min(i, j)]``). Depends only
+        on the pattern, the same in every iteration: cached with the ordering.
+        """
+        cache = self._problem_cache
+        if len(cache) == 2:
+            perm, _ = self._band
+            nR = self.nR
+            # 32-bit where the band's flat size allows: these arrays hold
+            # every pair of every point's cameras.
+            itype = np.int32 if (nR + 1) * nR < 2 ** 31 else np.intp
+            pos = np.empty(nR, dtype=itype)
+            pos[perm] = np.arange(nR, dtype=itype)
+            coo = self.NRR.tocoo()
+            pr, pc = pos[coo.row], pos[coo.col]
+            low = pr >= pc
+            keeps, flats, cliques = [low], [(pr - pc)[low] * nR + pc[low]], []
+            for _, cc, _ in self.coupling:
+                q = pos[cc]
+                R, C = q[:, :, None], q[:, None, :]
+                keep = R >= C
+                keeps.append(keep)
+                flats.append(((R - C) * nR + C)[keep])
+                cliques.append(np.abs(R - C) * nR + np.minimum(R, C))
+            cache.append((keeps, np.concatenate(flats), cliques))
+        return cache[2]
 
     def _reduce_band(self, NEE_inv: np.ndarray, lam: float) -> tuple[np.ndarray, list]:
         """Lower band storage of the permuted, equilibrated S, and the G_e."""
-        perm, b = self._band
+        _, b = self._band
         nR = self.nR
+        keeps, flat, _ = self._band_index()
         coo = self.NRR.tocoo()
-        if getattr(self, "_band_scale", None) is None:
-            # Where every entry of N_RR and of each point's clique lands in the
-            # band (the lower triangle holds every pair once): the same in
-            # every iteration, so kept with the ordering; the scaling is not.
-            cache = self._problem_cache
-            if len(cache) == 2:
-                pos = np.empty_like(perm)
-                pos[perm] = np.arange(nR)
-                rows = [coo.row] + [np.repeat(cc, cc.shape[1], axis=1).ravel() for _, cc, _ in self.coupling]
-                cols = [coo.col] + [np.tile(cc, (1, cc.shape[1])).ravel() for _, cc, _ in self.coupling]
-                r, c = np.concatenate(rows), np.concatenate(cols)
-                keep = pos[r] >= pos[c]
-                cache.append((keep, (pos[r] - pos[c])[keep] * nR + pos[c][keep], r[keep], c[keep]))
-            keep, flat, rk, ck = cache[2]
-            d = 1.0 / self.dR
-            self._band_scale = d[rk] * d[ck]
-        keep, flat, _, _ = self._problem_cache[2]
-        scale = self._band_scale
-        vals, G = [coo.data * np.where(coo.row == coo.col, 1.0 + lam, 1.0)], []
-        for P, cc, W in self.coupling:
+        d = 1.0 / self.dR
+        vals = [(coo.data * d[coo.row] * d[coo.col] * np.where(coo.row == coo.col, 1.0 + lam, 1.0))[keeps[0]]]
+        G = []
+        for (P, cc, W), keep in zip(self.coupling, keeps[1:]):
             Gp = NEE_inv[P] @ W
             G.append((P, cc, Gp))
-            vals.append(-np.einsum("pkw,pkv->pwv", W, Gp).ravel())
-        v = np.concatenate(vals)[keep] * scale
-        Sb = np.bincount(flat, weights=v, minlength=(b + 1) * nR).reshape(b + 1, nR)
+            dc = d[cc][:, None, :]
+            vals.append(-np.einsum("pkw,pkv->pwv", W * dc, Gp * dc)[keep])
+        Sb = np.bincount(flat, weights=np.concatenate(vals), minlength=(b + 1) * nR).reshape(b + 1, nR)
         return Sb, G
 
     def _reduce(self, NEE_inv: np.ndarray, NRR: np.ndarray) -> tuple[np.ndarray, list]:
@@ -699,7 +754,7 @@ class SchurSystem:
             self.condition = float(np.sqrt(piv.max() / piv.min()))
             self.eig_max, self.eig_min = float(piv.max()), float(piv.min())
         self._solve = solve
-        self._inverse = lambda: _BandQ(cb, perm, d)
+        self._inverse = lambda: _BandQ(cb, perm, d, self._band_index()[2])
         self._lam, self._G, self._NEE_inv, self._cov = lam, G, NEE_inv, None
         return True
 

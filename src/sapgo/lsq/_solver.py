@@ -43,6 +43,12 @@ class Iteration:
         start of the iteration.
     damping : float
         Levenberg–Marquardt damping λ used (0 for plain Gauss–Newton).
+    ratio_estimated : bool
+        True when σ_k were not recomputed for this iteration but taken from
+        the last iteration that computed them (large reduced systems, where
+        σ of every unknown costs as much as the step itself, and the ratio
+        was far from the stopping tolerance). A ratio that stops the
+        iteration is always exact.
     """
 
     number: int
@@ -51,6 +57,7 @@ class Iteration:
     corrections: np.ndarray | None
     max_correction_ratio: float
     damping: float = 0.0
+    ratio_estimated: bool = False
 
 
 @dataclass
@@ -273,11 +280,21 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     reversals = 0
     best_cost = cost
 
-    for it in range(1, max_iterations + 1):
+    q_last = None  # √diag N⁻¹ of the last iteration that computed it
+
+    def q_of(system) -> np.ndarray:
         # At a rank-deficient LM iterate there are no standard errors to judge
         # the corrections by (NaN: the correction rule cannot fire there).
-        sd = (np.full(p, np.nan) if system.deficient
-              else np.sqrt(system.covariance().diag() * scale_of(cost)))
+        return np.full(p, np.nan) if system.deficient else np.sqrt(system.covariance().diag())
+
+    for it in range(1, max_iterations + 1):
+        # σ of every unknown is recomputed where that is cheap, in the first
+        # iteration, and wherever the ratio judged by the last σ comes within
+        # a factor 10 of the tolerance — so every stopping decision is exact.
+        # The variance factor is always the current one.
+        estimated = not (system.cheap_covariance or q_last is None or system.deficient)
+        q = q_last if estimated else q_of(system)
+        sd = q * np.sqrt(scale_of(cost))
         if method == "gauss-newton":
             dx = system.step()
             problem.set_vector(x + dx)
@@ -321,9 +338,17 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
             problem.set_vector(x)
             break
         cost_new = new.cost
-        ratio = (float("nan") if system.deficient else
-                 float(np.max(np.abs(dx) / np.where(sd > 0, sd, np.inf))) if p else 0.0)
-        history.append(Iteration(it, m0_of(cost_new), cost_new, dx.copy(), ratio, damping))
+
+        def ratio_of(sd: np.ndarray) -> float:
+            return (float("nan") if system.deficient else
+                    float(np.max(np.abs(dx) / np.where(sd > 0, sd, np.inf))) if p else 0.0)
+        ratio = ratio_of(sd)
+        if estimated and (correction_tol is None or ratio < 10.0 * correction_tol):
+            q, estimated = q_of(system), False
+            ratio = ratio_of(q * np.sqrt(scale_of(cost)))
+        if not estimated:
+            q_last = q
+        history.append(Iteration(it, m0_of(cost_new), cost_new, dx.copy(), ratio, damping, estimated))
         prev_dx = history[-2].corrections
         if prev_dx is not None and method == "gauss-newton":
             cosang = float(dx @ prev_dx) / (np.linalg.norm(dx) * np.linalg.norm(prev_dx) + 1e-300)
