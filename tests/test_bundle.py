@@ -328,12 +328,15 @@ def test_bad_block_input(block):
 
 def _surface(b, kinds, pairs, seed=0):
     """Error-free-plus-noise surface observations of the true points."""
-    from sapgo.observations import azimuth, height_difference, horizontal_angle, horizontal_distance, slope_distance
+    from sapgo.observations import (azimuth, height_difference, horizontal_angle, horizontal_distance, slope_distance,
+                                    vertical_angle)
     rng = np.random.default_rng(seed)
     fn = {"distance": horizontal_distance, "slope_distance": slope_distance, "azimuth": azimuth,
-          "height_difference": height_difference, "horizontal_angle": horizontal_angle}
+          "height_difference": height_difference, "horizontal_angle": horizontal_angle,
+          "vertical_angle": vertical_angle, "zenith_angle": lambda a, b: vertical_angle(a, b, zenith=True)}
     sig = {"distance": 0.005, "slope_distance": 0.005, "azimuth": np.radians(2 / 3600),
-           "height_difference": 0.003, "horizontal_angle": np.radians(2 / 3600)}
+           "height_difference": 0.003, "horizontal_angle": np.radians(2 / 3600),
+           "vertical_angle": np.radians(2 / 3600), "zenith_angle": np.radians(2 / 3600)}
     out = []
     for kind, pts in zip(kinds, pairs):
         val, _ = fn[kind](*(b.points[[p]] for p in pts))
@@ -342,18 +345,19 @@ def _surface(b, kinds, pairs, seed=0):
     return out
 
 
-def test_surface_observations_give_the_datum(block):
+@pytest.mark.parametrize("tilts", [("height_difference", "height_difference"), ("vertical_angle", "zenith_angle")])
+def test_surface_observations_give_the_datum(block, tilts):
     """One fixed control point (translation), a slope distance (scale), an azimuth
-    (rotation about Z) and two height differences (the tilts): a datum from
-    surface observations alone, between points that are also imaged."""
+    (rotation about Z) and two height differences or vertical/zenith angles
+    (the tilts): a datum from surface observations alone, between points that
+    are also imaged."""
     b = block
     c = int(b.control[4])
     far = [int(j) for j in b.control[:4]]
     inside = total = 0
     for seed in range(3):
         blk = to_block(b, seed=seed, control=[c], control_sigma=None)
-        blk.surface = _surface(b, ["slope_distance", "azimuth", "height_difference", "height_difference",
-                                   "horizontal_angle"],
+        blk.surface = _surface(b, ["slope_distance", "azimuth", *tilts, "horizontal_angle"],
                                [(far[0], far[1]), (far[0], far[2]), (c, far[2]), (c, far[3]), (c, far[0], far[3])],
                                seed=seed)
         r = adjust(blk, scale="a priori")

@@ -341,8 +341,9 @@ def test_pass_point_coordinates_and_check_table(tmp_path, capsys):
 
 
 def _surface_table() -> str:
-    """A distance, an azimuth, a horizontal angle and a height difference between
-    pass points of the example, from their true coordinates."""
+    """A distance, an azimuth, a horizontal angle, a height difference, a
+    vertical and a zenith angle between pass points of the example, from their
+    true coordinates."""
     t = _truth()
     a, b, c = t["13"], t["27"], t["45"]
     az = lambda p, q: np.degrees(np.arctan2(q[0] - p[0], q[1] - p[1])) % 360  # noqa: E731
@@ -350,7 +351,9 @@ def _surface_table() -> str:
             f"distance,,13,27,{np.hypot(*(b - a)[:2]):.4f},\n"
             f"azimuth,,13,45,{az(a, c):.6f},\n"
             f"horizontal_angle,13,27,45,{(az(a, c) - az(a, b)) % 360:.6f},3.0\n"
-            f"height_difference,,27,45,{c[2] - b[2]:.4f},0.01\n")
+            f"height_difference,,27,45,{c[2] - b[2]:.4f},0.01\n"
+            f"vertical_angle,,27,45,{np.degrees(np.arctan2(c[2] - b[2], np.hypot(*(c - b)[:2]))):.6f},5.0\n"
+            f"zenith_angle,,45,13,{np.degrees(np.arctan2(np.hypot(*(a - c)[:2]), a[2] - c[2])):.6f},5.0\n")
 
 
 SURFACE_TOML = '\n[surface]\nfile = "surface.csv"\nsigma = { distance = 0.02, azimuth = 5.0 }\n'
@@ -362,14 +365,16 @@ def test_surface_observations_from_a_project(tmp_path, capsys):
     out, js = tmp_path / "out", tmp_path / "r.json"
     assert main(["adjust", str(project), "--out", str(out), "--json", str(js)]) == 0
     text = capsys.readouterr().out
-    assert "SURFACE OBSERVATIONS" in text and "surface observations 4" in text
+    assert "SURFACE OBSERVATIONS" in text and "surface observations 6" in text
     doc = json.loads(js.read_text())
     s = doc["surface_observations"]
-    assert [o["kind"] for o in s] == ["distance", "azimuth", "horizontal_angle", "height_difference"]
+    assert [o["kind"] for o in s] == ["distance", "azimuth", "horizontal_angle", "height_difference",
+                                      "vertical_angle", "zenith_angle"]
+    assert s[4]["unit"] == s[5]["unit"] == "deg" and s[5]["sigma"] == pytest.approx(5.0)
     assert s[2]["points"] == "13:27→45" and s[2]["unit"] == "deg" and s[2]["residual_unit"] == "arcsec"
     assert s[0]["sigma"] == pytest.approx(0.02) and s[1]["sigma"] == pytest.approx(5.0)
     assert all(abs(o["normalized"]) < 4 for o in s)
-    assert doc["converged"] and len(list(csv.DictReader((out / "surface_residuals.csv").open()))) == 4
+    assert doc["converged"] and len(list(csv.DictReader((out / "surface_residuals.csv").open()))) == 6
 
 
 SURFACE_CASES = {

@@ -11,10 +11,10 @@ station and point. A block whose normal equations are singular raises
 from ._adjust import (BundleResult, adjust, compress_ids, error_ellipsoids, intersect, linear_intersection,
                       ray_directions)
 from ._datum import GENERATORS, free_similarities, similarity_generators
-from ._input import (EO_COMPONENTS, IO_COMPONENTS, SURFACE_KINDS, AttitudePriors, BlockInput, Camera,
+from ._input import (ANGLE_KINDS, EO_COMPONENTS, IO_COMPONENTS, SURFACE_KINDS, AttitudePriors, BlockInput, Camera,
                      ImageObservations, Photo, Point, Ranges, StationPriors, SurfaceObservations)
 
-__all__ = ["AttitudePriors", "BlockInput", "BundleResult", "Camera", "EO_COMPONENTS", "GENERATORS",
+__all__ = ["ANGLE_KINDS", "AttitudePriors", "BlockInput", "BundleResult", "Camera", "EO_COMPONENTS", "GENERATORS",
            "IO_COMPONENTS", "ImageObservations", "Photo", "Point", "Ranges", "SURFACE_KINDS", "StationPriors",
            "SurfaceObservations", "adjust",
            "compress_ids", "error_ellipsoids", "free_similarities", "intersect", "linear_intersection",

@@ -18,6 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+import functools
+
 import numpy as np
 
 from ..errors import InputError, RankDeficiencyError
@@ -25,7 +27,7 @@ from ..geometry import rotation_matrix
 from ..geometry.camera import collinearity
 from ..lsq import LeastSquaresResult, Problem, Scale, SCALES, solve, whitener
 from ..observations import (azimuth_group, height_difference_group, horizontal_angle_group,
-                            horizontal_distance_group, slope_distance_group)
+                            horizontal_distance_group, slope_distance_group, vertical_angle_group)
 from ..observations.attitude import attitude_group
 from ..observations.camera_range import range_group
 from ..observations.image import image_group
@@ -42,6 +44,8 @@ _SURFACE_GROUPS = {
     "azimuth": (azimuth_group, "azimuths"),
     "horizontal_angle": (horizontal_angle_group, "horizontal angles"),
     "height_difference": (height_difference_group, "height differences"),
+    "vertical_angle": (vertical_angle_group, "vertical angles"),
+    "zenith_angle": (functools.partial(vertical_angle_group, zenith=True), "zenith angles"),
 }
 XYZ = ("X", "Y", "Z")
 #: Component symbols for reports.

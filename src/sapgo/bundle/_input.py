@@ -318,7 +318,11 @@ SURFACE_KINDS = {
     "azimuth": ("from", "to"),                  # grid azimuth, clockwise from +Y (north) [rad]
     "horizontal_angle": ("at", "from", "to"),   # clockwise from the backsight to the foresight [rad]
     "height_difference": ("from", "to"),        # Z_to − Z_from [m]
+    "vertical_angle": ("from", "to"),           # elevation above the horizon, positive up [rad]
+    "zenith_angle": ("from", "to"),             # from the zenith, π/2 − vertical angle [rad]
 }
+#: Surface kinds whose values and σ are angles.
+ANGLE_KINDS = ("azimuth", "horizontal_angle", "vertical_angle", "zenith_angle")
 
 
 @dataclass
@@ -330,7 +334,9 @@ class SurfaceObservations:
     kind : str
         One of :data:`SURFACE_KINDS`: ``"distance"`` (horizontal),
         ``"slope_distance"``, ``"azimuth"``, ``"horizontal_angle"``,
-        ``"height_difference"``.
+        ``"height_difference"``, ``"vertical_angle"`` (elevation, positive
+        up), ``"zenith_angle"`` — both mark to mark, no instrument or target
+        height, no curvature or refraction.
     points : sequence of tuples of str, length n
         The points of each observation: (from, to), or (at, from, to) for a
         horizontal angle (measured clockwise at ``at`` from ``from`` to ``to``).

@@ -63,7 +63,9 @@ Example (``examples/block/project.toml``)::
 
 In the surface table, ``kind`` is ``distance`` (horizontal), ``slope_distance``,
 ``azimuth`` (grid, clockwise from +Y), ``horizontal_angle`` (at ``at``,
-clockwise from ``from`` to ``to``) or ``height_difference`` (Z_to − Z_from);
+clockwise from ``from`` to ``to``), ``height_difference`` (Z_to − Z_from),
+``vertical_angle`` (elevation from ``from`` to ``to``, positive up) or
+``zenith_angle`` (π/2 − vertical angle), mark to mark;
 lengths and their σ in ``units.ground``, angles in ``units.angles`` and their
 σ in ``units.angle_sigma``.
 
@@ -80,7 +82,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bundle import (SURFACE_KINDS, AttitudePriors, BlockInput, BundleResult, Camera, ImageObservations, Photo,
+from ..bundle import (ANGLE_KINDS, SURFACE_KINDS, AttitudePriors, BlockInput, BundleResult, Camera, ImageObservations, Photo,
                       Point, Ranges, StationPriors, SurfaceObservations, adjust)
 from ..bundle._input import CONTROL_ROLES, EO_COMPONENTS, ROLES
 from ..errors import DatumError, InputError
@@ -587,7 +589,7 @@ def _read_surface(doc: dict, path: Path, files: dict[str, Path], pt_ids: dict[st
         kind = t.rows[i]["kind"].lower()
         if kind not in SURFACE_KINDS:
             raise t.error(i, "kind", f"'{t.rows[i]['kind']}' is not a kind; expected one of {', '.join(SURFACE_KINDS)}")
-        angle = kind in ("azimuth", "horizontal_angle")
+        angle = kind in ANGLE_KINDS
         cols = SURFACE_KINDS[kind]
         pts = []
         for c in cols:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..bundle import EO_COMPONENTS, IO_COMPONENTS, BundleResult
+from ..bundle import ANGLE_KINDS, EO_COMPONENTS, IO_COMPONENTS, BundleResult
 from ..geometry import format_dms, rad_to_arcsec
 from ..statistics import variance_factor_test
 from .bundle_project import BundleProject
@@ -124,7 +124,7 @@ def bundle_summary(project: BundleProject, result: BundleResult) -> dict[str, An
     surface = []
     for kind, sid, val, sig, v in zip(result.surface_kind, result.surface_ids, result.surface_observed,
                                       result.surface_sigma, result.surface_residuals):
-        angle = kind in ("azimuth", "horizontal_angle")
+        angle = kind in ANGLE_KINDS
         surface.append({"kind": kind, "points": sid,
                         "value": float(np.degrees(val) if angle else val / fg),
                         "unit": "deg" if angle else project.units["ground"],
