@@ -24,10 +24,16 @@ Example
 from ._dtagen import (ALTIMETER_SIGMA, IMAGE_SIGMA, LUNAR_RADIUS, STELLAR_CAMERA_SIGMA, STREAMS, Approximations,
                       FlightConfiguration, ObservationErrors, SimulatedBlock, TrueBlock, apollo15_strip, generate,
                       true_block)
+from ._experiments import (COMBINATIONS, SIGMA_V, ControlEffectiveness, apollo15_study, cantilever_study,
+                           control_effectiveness)
+from ._study import AXES, Case, Nees, Study, StudyResult, Trend, cases_table, run_case, run_study
 from ._tracking import (CORRELATIONS, ORBITAL_SPEED, TABLE1_INTERVAL, TABLE1_SIGMA_V, TIMING_SIGMA, WONG_1974_TABLE1,
                         TrackingModel, table1)
 
-__all__ = ["ALTIMETER_SIGMA", "Approximations", "CORRELATIONS", "FlightConfiguration", "IMAGE_SIGMA", "LUNAR_RADIUS",
+__all__ = ["AXES", "COMBINATIONS", "Case", "ControlEffectiveness", "Nees", "SIGMA_V", "Study", "StudyResult",
+           "Trend", "apollo15_study", "cantilever_study", "cases_table", "control_effectiveness", "run_case",
+           "run_study",
+           "ALTIMETER_SIGMA", "Approximations", "CORRELATIONS", "FlightConfiguration", "IMAGE_SIGMA", "LUNAR_RADIUS",
            "ORBITAL_SPEED", "ObservationErrors", "STELLAR_CAMERA_SIGMA", "STREAMS", "SimulatedBlock", "TABLE1_INTERVAL",
            "TABLE1_SIGMA_V", "TIMING_SIGMA", "TrackingModel", "TrueBlock", "WONG_1974_TABLE1", "apollo15_strip",
            "generate", "table1", "true_block"]
