@@ -8,6 +8,9 @@ Every command has a Python twin:
 ``sapgo surface``           :func:`sapgo.threed.surface_orientation`
 ``sapgo network``           :func:`sapgo.io.krumm.krumm_problem` and :func:`sapgo.lsq.solve`
 ``sapgo adjust``            :func:`sapgo.io.bundle_project.run_bundle_project`
+``sapgo simulate``          :func:`sapgo.simulate.run_study` (:func:`~sapgo.simulate.apollo15_study`,
+                            :func:`~sapgo.simulate.cantilever_study`, :func:`sapgo.io.study_project.load_study`),
+                            :func:`sapgo.simulate.control_effectiveness`
 ==========================  ===================================================
 
 Errors in the input print one line naming file, line and field, and exit
@@ -122,6 +125,59 @@ def _cmd_network(args: argparse.Namespace) -> int:
     return _finish(args, report, to_json(summary), {"report.txt": report})
 
 
+EXPERIMENTS = ("apollo15", "cantilever", "controls")
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    from .io.report import to_json
+    from .io import simulation_report as rep
+    from .simulate import apollo15_study, cantilever_study, control_effectiveness, run_study
+
+    if args.cases is not None and args.cases < 1:
+        raise SapgoError(f"--cases must be at least 1, got {args.cases}")
+    if args.workers is not None and args.workers < 1:
+        raise SapgoError(f"--workers must be at least 1, got {args.workers}")
+    scale = "a priori" if args.a_priori else None
+    plots = not args.no_plots
+    if plots:
+        from .io import simulation_plots as pl
+        if not pl.available():
+            print("sapgo: note: no plots (matplotlib is not installed: pip install 'sapgo[plots]')",
+                  file=sys.stderr)
+            plots = False
+    if args.experiment == "controls":
+        ce = control_effectiveness(cases=args.cases or 5, seed=args.seed or 0, scale=scale or "a priori")
+        summary = rep.effectiveness_summary(ce)
+        report = rep.effectiveness_text_report(summary)
+        files: dict[str, str | bytes] = {"report.txt": report, "control_effectiveness.csv": rep.effectiveness_csv(summary)}
+        if plots:
+            for i, sv in enumerate(ce.sigma_v):
+                files[f"control_effectiveness_{sv:g}.png"] = pl.control_effectiveness_png(ce, i)
+        return _finish(args, report, to_json(summary), files)
+    extra = {} if scale is None else {"scale": scale}
+    if args.experiment == "apollo15":
+        study = apollo15_study(args.controls.replace("+", " + "), args.sigma_v, cases=args.cases or 200, seed=args.seed or 0,
+                               correlation=args.correlation, **extra)
+    elif args.experiment == "cantilever":
+        study = cantilever_study(second=args.second, cases=args.cases or 200, seed=args.seed or 0, **extra)
+    else:
+        from dataclasses import replace
+        from .io.study_project import load_study
+        study = load_study(args.experiment)
+        changes = {k: v for k, v in (("cases", args.cases), ("seed", args.seed), ("scale", scale)) if v is not None}
+        study = replace(study, **changes) if changes else study
+    result = run_study(study, workers=args.workers, scheduler=args.scheduler,
+                       progress=None if not args.quiet else False)
+    summary = rep.study_summary(result)
+    report = rep.study_text_report(summary)
+    files = {"report.txt": report, **rep.study_csv_tables(result, summary), "summary.json": to_json(summary)}
+    if plots:
+        files.update({"stations.png": pl.station_errors_png(result), "centre_points.png": pl.centre_points_png(result),
+                      "normalized_errors.png": pl.normalized_errors_png(result),
+                      "iterations.png": pl.iterations_png(result)})
+    return _finish(args, report, to_json(summary), files)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sapgo", description="Adjustment of photogrammetric and geodetic "
                                 "observations with honest accuracy analysis.")
@@ -175,6 +231,32 @@ def build_parser() -> argparse.ArgumentParser:
                    "predefined σ0) instead of scaled by the computed σ0")
     a.add_argument("--quiet", action="store_true", help="do not print the report")
     a.set_defaults(func=_cmd_adjust)
+    m = sub.add_parser("simulate", help="Monte Carlo study of SAPGO-A on DTAGEN strips: predicted σ against "
+                       "true errors (the seeds' experiments, or a study manifest)")
+    m.add_argument("experiment", help="apollo15 (the Apollo 15 strip with a combination of controls), "
+                   "cantilever (photo 1 and station 2 fixed, no other control), controls (σ of every control "
+                   "combination at σ_V 0.1/0.5/1.0 m/s, Figs 9–11), or a study manifest (TOML)")
+    m.add_argument("--controls", default="all", choices=["tracking", "tracking+altimeter", "tracking+attitude", "all"],
+                   help="apollo15: the controls (default all: tracking, altimeter and attitude)")
+    m.add_argument("--sigma-v", type=float, default=0.5, help="apollo15: velocity σ of the tracking [m/s] "
+                   "(default 0.5)")
+    m.add_argument("--correlation", default="independent", choices=["independent", "random-walk", "velocity"],
+                   help="apollo15: tracking model — the seeds' independent σ per station (Table 1), or correlated")
+    m.add_argument("--second", default="position", choices=["position", "orientation"],
+                   help="cantilever: what of photo 2 is held (default position, as Wong 1975)")
+    m.add_argument("--cases", type=int, help="independent cases (default 200; controls: 5)")
+    m.add_argument("--seed", type=int, help="case c draws from default_rng([seed, c]) (default 0)")
+    m.add_argument("--workers", type=int, help="local worker processes (default: the CPUs; 1: serial)")
+    m.add_argument("--scheduler", metavar="ADDRESS", help="run the cases on a Dask distributed cluster "
+                   "(tcp://host:8786); needs sapgo[dask]")
+    m.add_argument("--a-priori", action="store_true", help="σ from the stated σ alone instead of scaled by "
+                   "each case's computed σ0")
+    m.add_argument("--no-plots", action="store_true", help="write no PNG plots")
+    m.add_argument("--out", metavar="DIR", help="write report.txt, CSV tables, summary.json and plots into DIR")
+    m.add_argument("--json", metavar="PATH", help="write the summary as JSON")
+    m.add_argument("--quiet", action="store_true", help="no report, no progress bar")
+    m.set_defaults(func=_cmd_study)
+
     k = sub.add_parser("network", help="adjust a geodetic network given in the Krumm format "
                        "(distances, angles, directions, azimuths, heights; fixed or free datum)")
     k.add_argument("file", help="network file (Krumm format, as used by GNU Gama's krumm2gama-local)")

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Mapping
 
 
-def write_outputs(files: Mapping[str | os.PathLike, str]) -> list[Path]:
+def write_outputs(files: Mapping[str | os.PathLike, str | bytes]) -> list[Path]:
     """Write several text files so that each appears complete or not at all.
 
     Every file is first written to a temporary file in its own directory and
@@ -20,7 +20,7 @@ def write_outputs(files: Mapping[str | os.PathLike, str]) -> list[Path]:
 
     Parameters
     ----------
-    files : mapping of path to text
+    files : mapping of path to text (str, written as UTF-8) or bytes (e.g. PNG)
 
     Returns
     -------
@@ -35,7 +35,8 @@ def write_outputs(files: Mapping[str | os.PathLike, str]) -> list[Path]:
             target.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
             staged.append((Path(tmp), target))
-            with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            binary = isinstance(text, (bytes, bytearray))
+            with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline="")) as fh:
                 fh.write(text)
                 fh.flush()
                 os.fsync(fh.fileno())

@@ -55,7 +55,7 @@ def apollo15_study(controls: str = "all", sigma_v: float = 0.5, *, cases: int = 
     alt, att = COMBINATIONS[controls]
     errors = ObservationErrors.wong1974(sigma_v, altimeter=alt, attitude=att, correlation=correlation)
     return Study(config or apollo15_strip(), errors, cases=cases, seed=seed,
-                 name=study.pop("name", f"Apollo 15 strip, {controls}, σ_V {sigma_v:g} m/s"), **study)
+                 name=study.pop("name", f"Apollo 15 strip, {'tracking + altimeter + attitude' if controls == 'all' else controls}, σ_V {sigma_v:g} m/s"), **study)
 
 
 def cantilever_study(*, second: Literal["position", "orientation"] = "position", cases: int = 200, seed: int = 0,
@@ -85,6 +85,10 @@ class ControlEffectiveness:
         σ of X, Y, Z of each photo's centre pass point [m].
     station_std : ndarray, shape (len(sigma_v), len(combinations), n_photos, 3)
         σ of X_c, Y_c, Z_c of each station [m] (0 for the fixed first photo).
+    model_std : ndarray, shape (len(sigma_v), len(combinations), n_photos − 1, 3)
+        RMS of σ over all pass points of each stereo model (the points on
+        photos k and k + 1) [m] — the seeds' "±7 m in X and Y and ±15 m in
+        Z for a single stereo model" is of this kind.
     cases : int
         Number of cases σ was averaged over (RMS); σ depends on the
         observations only through the linearisation point, so one case is
@@ -98,6 +102,7 @@ class ControlEffectiveness:
     centre_ids: list[str]
     centre_std: np.ndarray
     station_std: np.ndarray
+    model_std: np.ndarray
     cases: int
     scale: str
 
@@ -133,10 +138,14 @@ def control_effectiveness(sigma_v: Sequence[float] = SIGMA_V,
                 n = truth.n_photos
                 centre = np.full((len(sv), len(combos), n, 3), np.nan)
                 station = np.full_like(centre, np.nan)
+                model = np.full((len(sv), len(combos), n - 1, 3), np.nan)
                 ids, centre_ids = list(truth.photo_ids), truth.centre_point_ids
-            centre[i, j] = np.sqrt(np.mean([r.point_std[truth.centre_point] ** 2 for r in ok], axis=0))
+                models = [truth.shared_points(k, k + 1) for k in range(n - 1)]
+            var = np.mean([r.point_std ** 2 for r in ok], axis=0)
+            centre[i, j] = np.sqrt(var[truth.centre_point])
             station[i, j] = np.sqrt(np.mean([r.eo_std[:, :3] ** 2 for r in ok], axis=0))
-    return ControlEffectiveness(sv, combos, ids, centre_ids, centre, station, cases, scale)
+            model[i, j] = [np.sqrt(np.mean(var[pts], axis=0)) if len(pts) else np.nan for pts in models]
+    return ControlEffectiveness(sv, combos, ids, centre_ids, centre, station, model, cases, scale)
 
 
 __all__ = ["COMBINATIONS", "ControlEffectiveness", "SIGMA_V", "apollo15_study", "cantilever_study",

@@ -290,6 +290,36 @@ def _restore_threads() -> None:
 # statistics over cases
 
 
+def _clustered_coverage(e: np.ndarray, s: np.ndarray, confidence: float, dof: int | None) -> list[Coverage]:
+    """Coverage pooled over the parameters of every case, shape (K, p).
+
+    Errors of one case are correlated (they share its stations' errors and
+    its σ0), so the binomial interval of :func:`sapgo.statistics.coverage`,
+    which assumes independent errors, is too narrow for the pool. The
+    interval here is the wider of that one and the cluster-robust one (cases
+    as independent clusters: ratio estimator, normal approximation).
+    """
+    base = coverage(e, s, confidence=confidence, dof=dof)
+    ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
+    n_c = ok.sum(axis=1).astype(float)
+    keep = n_c > 0
+    K = int(keep.sum())
+    if K < 2 or np.all(n_c[keep] == 1):
+        return base
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = np.where(ok, np.abs(e / np.where(ok, s, 1.0)), np.inf)
+    q = stats.norm.ppf(0.5 + confidence / 2)
+    out = []
+    for c in base:
+        h = np.sum(z[keep] <= c.k, axis=1)
+        p = h.sum() / n_c[keep].sum()
+        se = np.sqrt(np.sum((h - p * n_c[keep]) ** 2) / (K * (K - 1))) / n_c[keep].mean()
+        lo, hi = min(c.low, max(0.0, p - q * se)), max(c.high, min(1.0, p + q * se))
+        out.append(Coverage(c.k, c.observed, c.expected, float(lo), float(hi), c.count,
+                            bool(lo <= c.expected <= hi)))
+    return out
+
+
 def _rms(a: np.ndarray, axis=0) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         return np.sqrt(np.nanmean(a ** 2, axis=axis)) if a.shape[axis] else np.full(a.shape[1:], np.nan)
@@ -426,14 +456,15 @@ class StudyResult:
                  station: int | None = None, confidence: float = 0.99) -> list[Coverage]:
         """Fraction of true errors within 1σ, 2σ, 3σ (pooled over converged
         cases and, unless ``station`` is given, over stations/points and the
-        selected components), with Clopper–Pearson intervals."""
+        selected components), with intervals that treat each case as one
+        independent cluster of correlated errors."""
         if which == "stations":
             e, s = self.eo("error")[:, :, components], self.eo("std")[:, :, components]
         else:
             e, s = self.points("error")[:, :, components], self.points("std")[:, :, components]
         if station is not None:
             e, s = e[:, station], s[:, station]
-        return coverage(e, s, confidence=confidence, dof=self.dof)
+        return _clustered_coverage(e.reshape(len(e), -1), s.reshape(len(s), -1), confidence, self.dof)
 
     def nees(self) -> list[Nees]:
         """Per free station, the χ² test of its 3D position error."""

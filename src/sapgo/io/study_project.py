@@ -1,0 +1,174 @@
+"""Monte Carlo study manifests for ``sapgo simulate STUDY.toml``.
+
+A study is a flight configuration (DTAGEN's input), the observations and
+their σ, and how many cases to run. Every key names its unit::
+
+    [study]
+    name = "Apollo 15 strip with ground control"
+    cases = 200             # independent cases
+    seed = 0                # case c draws from default_rng([seed, c])
+    scale = "a posteriori"  # or "a priori"
+
+    [flight]
+    focal_length_mm = 76.7
+    format_mm = 114         # or [x, y]
+    altitude_km = 110.3
+    photos = 11             # per strip
+    strips = 1
+    forward_overlap = 0.6
+    side_overlap = 0.3
+    pattern = 5             # n × n pass points per photo
+    relief_m = 0            # σ of random terrain heights
+    radius_km = 1737.4      # optional: points on a sphere (the Moon)
+
+    [errors]
+    image_um = 5
+    tracking_sigma_v = 0.5          # m/s, Table 1 weights; or tracking_m = 20
+    tracking_correlation = "independent"   # "random-walk", "velocity"
+    altimeter_m = 3
+    attitude_arcsec = [10, 20, 10]  # ω, φ, κ
+    control = "corners"             # or a list of point ids ("P1", …)
+    control_m = 1.0                 # σ of control; absent: held fixed
+    check = []
+    fixed_photos = ["1"]
+    fixed_components = { "2" = "position" }
+
+    [start]                         # optional: how far the approximations start
+    position_m = 100
+    attitude_deg = 0.06
+
+Unknown sections or keys, wrong types and impossible values are
+:class:`sapgo.errors.InputError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..geometry import arcsec_to_rad
+from ..simulate import Approximations, FlightConfiguration, ObservationErrors, Study, TrackingModel
+from .manifest import check_keys, number, read_toml, section
+
+_FLIGHT = {"focal_length_mm", "format_mm", "altitude_km", "photos", "strips", "forward_overlap", "side_overlap",
+           "pattern", "relief_m", "radius_km", "seed"}
+_ERRORS = {"image_um", "tracking_sigma_v", "tracking_m", "tracking_correlation", "altimeter_m", "attitude_arcsec",
+           "control", "control_m", "check", "fixed_photos", "fixed_components"}
+_STUDY = {"name", "cases", "seed", "scale", "max_iterations"}
+_START = {"position_m", "attitude_deg", "point_m"}
+
+
+def _integer(value: Any, path: Path, where: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise InputError(f"expected an integer ≥ {minimum}, got {value!r}", file=str(path), field=where)
+    return int(value)
+
+
+def _ids(value: Any, path: Path, where: str) -> tuple[str, ...] | str:
+    if value == "corners":
+        return "corners"
+    if not isinstance(value, list) or not all(isinstance(v, (str, int)) and not isinstance(v, bool) for v in value):
+        raise InputError(f"expected \"corners\" or a list of point ids, got {value!r}", file=str(path), field=where)
+    return tuple(str(v) for v in value)
+
+
+def _wrap(path: Path, where: str, fn, *args, **kwargs):
+    """Call a constructor, turning its InputError/ValueError into one naming the section."""
+    try:
+        return fn(*args, **kwargs)
+    except (InputError, ValueError) as exc:
+        raise InputError(getattr(exc, "reason", str(exc)), file=str(path), field=where) from None
+
+
+def load_study(path: str | Path) -> Study:
+    """Read a study manifest (see the module docstring)."""
+    path = Path(path)
+    doc = read_toml(path, {"study", "flight", "errors", "start"})
+    st, fl, er, sa = (section(doc, "study", path, required=False), section(doc, "flight", path),
+                      section(doc, "errors", path, required=False), section(doc, "start", path, required=False))
+    for sec, allowed, name in ((st, _STUDY, "study"), (fl, _FLIGHT, "flight"), (er, _ERRORS, "errors"),
+                               (sa, _START, "start")):
+        check_keys(sec, allowed, path, name)
+    for key in ("focal_length_mm", "format_mm", "altitude_km", "photos"):
+        if key not in fl:
+            raise InputError(f"missing key '{key}'", file=str(path), field=f"flight.{key}")
+    fmt = fl["format_mm"]
+    if isinstance(fmt, list):
+        if len(fmt) != 2:
+            raise InputError(f"expected one number or [x, y], got {fmt!r}", file=str(path), field="flight.format_mm")
+        fmt_m: Any = tuple(number(v, path, "flight.format_mm", positive=True) / 1e3 for v in fmt)
+    else:
+        fmt_m = number(fmt, path, "flight.format_mm", positive=True) / 1e3
+    config = _wrap(path, "flight", FlightConfiguration,
+                   focal_length=number(fl["focal_length_mm"], path, "flight.focal_length_mm", positive=True) / 1e3,
+                   format_size=fmt_m,
+                   altitude=number(fl["altitude_km"], path, "flight.altitude_km", positive=True) * 1e3,
+                   photos_per_strip=_integer(fl["photos"], path, "flight.photos", 1),
+                   strips=_integer(fl.get("strips", 1), path, "flight.strips", 1),
+                   forward_overlap=number(fl.get("forward_overlap", 0.6), path, "flight.forward_overlap"),
+                   side_overlap=number(fl.get("side_overlap", 0.3), path, "flight.side_overlap"),
+                   grid=_integer(fl.get("pattern", 5), path, "flight.pattern", 2),
+                   relief_sigma=number(fl.get("relief_m", 0.0), path, "flight.relief_m"),
+                   radius=None if "radius_km" not in fl else
+                   number(fl["radius_km"], path, "flight.radius_km", positive=True) * 1e3,
+                   seed=_integer(fl.get("seed", 0), path, "flight.seed", 0))
+
+    tracking: Any = None
+    if "tracking_sigma_v" in er and "tracking_m" in er:
+        raise InputError("give tracking_sigma_v (m/s, Table 1) or tracking_m, not both", file=str(path),
+                         field="errors.tracking_m")
+    if "tracking_sigma_v" in er:
+        corr = er.get("tracking_correlation", "independent")
+        tracking = _wrap(path, "errors.tracking_correlation", TrackingModel,
+                         number(er["tracking_sigma_v"], path, "errors.tracking_sigma_v", positive=True),
+                         correlation=corr)
+    elif "tracking_m" in er:
+        tracking = number(er["tracking_m"], path, "errors.tracking_m", positive=True)
+    elif "tracking_correlation" in er:
+        raise InputError("tracking_correlation needs tracking_sigma_v", file=str(path),
+                         field="errors.tracking_correlation")
+    att = er.get("attitude_arcsec")
+    if att is not None:
+        if isinstance(att, (int, float)) and not isinstance(att, bool):
+            att = [att] * 3
+        if not isinstance(att, list) or len(att) != 3:
+            raise InputError(f"expected one number or [ω, φ, κ], got {att!r}", file=str(path),
+                             field="errors.attitude_arcsec")
+        att = tuple(float(arcsec_to_rad(number(a, path, "errors.attitude_arcsec", positive=True))) for a in att)
+    fixed = er.get("fixed_photos", ["1"])
+    if not isinstance(fixed, list):
+        raise InputError(f"expected a list of photo ids, got {fixed!r}", file=str(path), field="errors.fixed_photos")
+    comps = er.get("fixed_components", {})
+    if not isinstance(comps, dict):
+        raise InputError(f"expected a table photo = \"position\" | \"attitude\" | \"all\" | [6 booleans], "
+                         f"got {comps!r}", file=str(path), field="errors.fixed_components")
+    errors = _wrap(path, "errors", ObservationErrors,
+                   image_sigma=number(er.get("image_um", 5.0), path, "errors.image_um", positive=True) * 1e-6,
+                   tracking=tracking,
+                   altimeter_sigma=None if "altimeter_m" not in er else
+                   number(er["altimeter_m"], path, "errors.altimeter_m", positive=True),
+                   attitude_sigma=att,
+                   control=_ids(er.get("control", []), path, "errors.control"),
+                   check=_ids(er.get("check", []), path, "errors.check"),
+                   control_sigma=None if "control_m" not in er else
+                   number(er["control_m"], path, "errors.control_m", positive=True),
+                   fixed_photos=tuple(str(f) for f in fixed),
+                   fixed_components={str(k): v for k, v in comps.items()})
+    start = _wrap(path, "start", Approximations,
+                  position_sigma=number(sa.get("position_m", 100.0), path, "start.position_m"),
+                  attitude_sigma=float(np.radians(number(sa.get("attitude_deg", float(np.degrees(1e-3))), path,
+                                                         "start.attitude_deg"))),
+                  point_sigma=None if "point_m" not in sa else number(sa["point_m"], path, "start.point_m"))
+    scale = st.get("scale", "a posteriori")
+    if scale not in ("a posteriori", "a priori"):
+        raise InputError(f"expected \"a posteriori\" or \"a priori\", got {scale!r}", file=str(path),
+                         field="study.scale")
+    name = st.get("name", path.stem)
+    if not isinstance(name, str):
+        raise InputError(f"expected a string, got {name!r}", file=str(path), field="study.name")
+    return _wrap(path, "study", Study, config, errors, cases=_integer(st.get("cases", 200), path, "study.cases", 1),
+                 seed=_integer(st.get("seed", 0), path, "study.seed", 0), approximations=start, scale=scale,
+                 max_iterations=_integer(st.get("max_iterations", 30), path, "study.max_iterations", 1), name=name)
