@@ -79,6 +79,8 @@ def study_summary(result: StudyResult) -> dict[str, Any]:
                   "last_correction": [c.eo_correction[:, a].tolist() for c in shown],
                   "sigma": [c.eo_std[:, a].tolist() for c in shown]} for a, ax in enumerate(AXES)}
     iterations = [c.iterations for c in result.cases]
+    histories = [{"case": c.case, "status": c.status, "sigma0_um": (c.history_sigma0 * 1e6).tolist(),
+                  "max_correction_ratio": c.history_ratio.tolist()} for c in shown]
     return {
         "sapgo_version": __version__, "command": "simulate", "study": st.name,
         "configuration": {"photos": truth.n_photos, "strips": cfg.strips, "focal_length_mm": cfg.focal_length * 1e3,
@@ -96,7 +98,7 @@ def study_summary(result: StudyResult) -> dict[str, Any]:
         "coverage_centre_points": _coverage(result.coverage("points")) if ok else [],
         "trend": [{"axis": t.axis, "slope_rms": t.slope_rms, "predicted_rms": t.predicted_rms,
                    "mean_z2": t.mean_z2, "p_value": t.p_value, "consistent": t.consistent} for t in result.trend()],
-        "stations": stations, "centre_points": centre, "first_cases": first,
+        "stations": stations, "centre_points": centre, "first_cases": first, "iteration_histories": histories,
     }
 
 
@@ -186,6 +188,13 @@ def study_text_report(summary: dict[str, Any]) -> str:
     if nees:
         w("\nNEES (χ² of each station's position error; mean 3 if σ is right):\n  "
           + "  ".join(f"{s}: {m:.2f}{'' if p >= 0.01 else '✗'}" for s, m, p in nees) + "\n")
+    hist = summary.get("iteration_histories", [])
+    if hist:
+        w("\nITERATIONS of the first cases: σ0 [µm] and max |Δ|/σ after each iteration\n")
+        for h in hist:
+            steps = "  ".join(f"{i}: {s0:.3f}" + ("" if i == 0 or r is None or not np.isfinite(r) else f" ({r:.2g})")
+                              for i, (s0, r) in enumerate(zip(h["sigma0_um"], h["max_correction_ratio"])))
+            w(f"  case {h['case'] + 1}: {steps} — {h['status'].replace('_', ' ')}\n")
     w("\n(ratio = true RMS / expected RMS; ≤3σ: fraction of the station's X, Y, Z true errors within 3σ; "
       "|Δ|>σ: cases whose last correction exceeded σ — Wong's validity test)\n")
     return out.getvalue()
