@@ -152,3 +152,18 @@ def test_simulate_cli_study_manifest_and_bad_input(tmp_path, capsys):
         assert not out.exists()
     assert main(["simulate", "apollo15", "--cases", "0"]) == 2
     assert "--cases" in capsys.readouterr().err
+
+
+def test_weighting_tracking_as_independent_when_the_orbit_shares_one_velocity_error():
+    """Errors from one velocity error shared along the orbit, weighted with
+    the seeds' independent per-station σ: σ fails, the trend test sees the
+    systematic drift, and the report says Wong's test stayed silent."""
+    r = run_study(apollo15_study("all", 0.5, cases=40, seed=4, truth_correlation="velocity"), workers=1)
+    assert r.study.errors.tracking.correlation == "independent"
+    assert r.study.errors.tracking_truth.correlation == "velocity"
+    assert r.coverage()[2].observed < 0.9
+    assert not any(t.consistent for t in r.trend()[:2])
+    words = " ".join(r.verdict())
+    assert "does NOT cover" in words and "fails undetected" in words
+    matched = run_study(apollo15_study("all", 0.5, cases=40, seed=4, correlation="velocity"), workers=1)
+    assert matched.coverage()[2].observed >= 0.99

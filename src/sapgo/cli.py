@@ -157,7 +157,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     extra = {} if scale is None else {"scale": scale}
     if args.experiment == "apollo15":
         study = apollo15_study(args.controls.replace("+", " + "), args.sigma_v, cases=args.cases or 200, seed=args.seed or 0,
-                               correlation=args.correlation, **extra)
+                               correlation=args.correlation, truth_correlation=args.truth_correlation, **extra)
     elif args.experiment == "cantilever":
         study = cantilever_study(second=args.second, cases=args.cases or 200, seed=args.seed or 0, **extra)
     else:
@@ -242,6 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default 0.5)")
     m.add_argument("--correlation", default="independent", choices=["independent", "random-walk", "velocity"],
                    help="apollo15: tracking model — the seeds' independent σ per station (Table 1), or correlated")
+    m.add_argument("--truth-correlation", choices=["independent", "random-walk", "velocity"],
+                   help="apollo15: draw the tracking errors from this model while weighting by --correlation "
+                   "(what a simplified weighting costs)")
     m.add_argument("--second", default="position", choices=["position", "orientation"],
                    help="cantilever: what of photo 2 is held (default position, as Wong 1975)")
     m.add_argument("--cases", type=int, help="independent cases (default 200; controls: 5)")

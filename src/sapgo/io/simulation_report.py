@@ -35,6 +35,8 @@ def _errors(result: StudyResult) -> dict[str, Any]:
                     "correlation": t.correlation}
     else:
         tracking = None if t is None else {"sigma_m": t}
+    if e.tracking_truth is not None and tracking is not None:
+        tracking["errors_drawn_from"] = e.tracking_truth.correlation
     att = None if e.attitude_sigma is None else [float(rad_to_arcsec(a)) for a in e.attitude_sigma]
     return {"image_sigma_um": e.image_sigma * 1e6, "tracking": tracking, "altimeter_sigma_m": e.altimeter_sigma,
             "attitude_sigma_arcsec": att, "fixed_photos": list(e.fixed_photos),
@@ -123,8 +125,9 @@ def study_text_report(summary: dict[str, Any]) -> str:
     tr = e["tracking"]
     ctl = [f"image ±{e['image_sigma_um']:g} µm"]
     if tr is not None:
-        ctl.append(f"tracking σ_V ±{tr['sigma_v']:g} m/s ({tr['correlation']})" if "sigma_v" in tr
-                   else f"tracking ±{tr['sigma_m']:g} m")
+        ctl.append((f"tracking σ_V ±{tr['sigma_v']:g} m/s (weighted {tr['correlation']}"
+                    + (f", errors drawn {tr['errors_drawn_from']})" if "errors_drawn_from" in tr else ")"))
+                   if "sigma_v" in tr else f"tracking ±{tr['sigma_m']:g} m")
     if e["altimeter_sigma_m"] is not None:
         ctl.append(f"altimeter ±{e['altimeter_sigma_m']:g} m")
     if e["attitude_sigma_arcsec"] is not None:

@@ -611,6 +611,11 @@ class ObservationErrors:
     fixed_photos : sequence of str, optional
         Photos whose exterior orientation is held fixed at the truth (error
         free); default the first, as the seeds.
+    tracking_truth : TrackingModel, optional
+        The model the tracking errors are drawn from, when it differs from
+        the one the adjustment weights by (``tracking``): e.g. errors from one
+        velocity error shared along the orbit, weighted as the seeds'
+        independent σ per station — what the simplification costs.
     fixed_components : mapping of str to mask, optional
         Further components held at the truth, per photo: six booleans
         (X_c, Y_c, Z_c, ω, φ, κ) or ``"position"``, ``"attitude"``, ``"all"``.
@@ -626,6 +631,7 @@ class ObservationErrors:
     control_sigma: float | tuple[float, float, float] | None = None
     fixed_photos: Sequence[str] = ("1",)
     fixed_components: Mapping[str, Sequence[bool] | str] | tuple = field(default=())
+    tracking_truth: TrackingModel | None = None
 
     def __post_init__(self) -> None:
         put = lambda name, v: object.__setattr__(self, name, v)  # noqa: E731
@@ -658,6 +664,11 @@ class ObservationErrors:
             put(name, v if isinstance(v, str) else tuple(str(x) for x in v))
         put("fixed_photos", (self.fixed_photos,) if isinstance(self.fixed_photos, str)
             else tuple(str(x) for x in self.fixed_photos))
+        if self.tracking_truth is not None:
+            if not isinstance(self.tracking_truth, TrackingModel):
+                raise InputError("observation errors: tracking_truth must be a TrackingModel")
+            if self.tracking is None:
+                raise InputError("observation errors: tracking_truth needs tracking (the weighting model)")
         fc = self.fixed_components
         items = fc.items() if isinstance(fc, Mapping) else fc
         put("fixed_components", tuple((str(k), _mask(v, str(k))) for k, v in items))
@@ -898,12 +909,15 @@ def generate(config: FlightConfiguration, errors: ObservationErrors, rng: np.ran
     tracked = np.zeros(0, dtype=int)
     model = errors.tracking
     if model is not None:
-        if isinstance(model, TrackingModel):
-            e = np.concatenate([model.draw(rs["tracking"], t.step[t.strip == s])
+        drawn = errors.tracking_truth or model
+        if isinstance(drawn, TrackingModel):
+            e = np.concatenate([drawn.draw(rs["tracking"], t.step[t.strip == s])
                                 for s in range(t.config.strips)])
+        else:
+            e = drawn * rs["tracking"].standard_normal((n, 3))
+        if isinstance(model, TrackingModel) or isinstance(drawn, TrackingModel):
             tracked = np.flatnonzero(~fixed[:, :3].all(axis=1) & (t.step > 0))
         else:
-            e = model * rs["tracking"].standard_normal((n, 3))
             tracked = np.flatnonzero(~fixed[:, :3].all(axis=1))
         if tracked.size:
             if isinstance(model, TrackingModel):

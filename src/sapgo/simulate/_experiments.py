@@ -33,6 +33,7 @@ SIGMA_V = (0.1, 0.5, 1.0)
 
 def apollo15_study(controls: str = "all", sigma_v: float = 0.5, *, cases: int = 200, seed: int = 0,
                    correlation: Literal["independent", "random-walk", "velocity"] = "independent",
+                   truth_correlation: Literal["independent", "random-walk", "velocity"] | None = None,
                    config: FlightConfiguration | None = None, **study) -> Study:
     """The Apollo 15 strip with one of :data:`COMBINATIONS` of controls.
 
@@ -44,8 +45,13 @@ def apollo15_study(controls: str = "all", sigma_v: float = 0.5, *, cases: int = 
         Velocity-vector σ of the tracking [m/s] (Table 1 weights).
     cases, seed : int
     correlation : str
-        Tracking model: the seeds' independent σ per station, or one of the
-        correlated alternatives of :class:`sapgo.simulate.TrackingModel`.
+        Tracking model the adjustment weights by: the seeds' independent σ
+        per station, or one of the correlated alternatives of
+        :class:`sapgo.simulate.TrackingModel`.
+    truth_correlation : str, optional
+        Tracking model the errors are drawn from, if another (default the
+        same): weighting by a simpler model than the one the errors follow
+        shows what the simplification costs.
     config : FlightConfiguration, optional
         Default :func:`apollo15_strip`.
     study : keyword arguments of :class:`Study`
@@ -54,8 +60,14 @@ def apollo15_study(controls: str = "all", sigma_v: float = 0.5, *, cases: int = 
         raise ValueError(f"controls must be one of {', '.join(map(repr, COMBINATIONS))}, got {controls!r}")
     alt, att = COMBINATIONS[controls]
     errors = ObservationErrors.wong1974(sigma_v, altimeter=alt, attitude=att, correlation=correlation)
+    if truth_correlation not in (None, correlation):
+        from dataclasses import replace
+        from ._tracking import TrackingModel
+        errors = replace(errors, tracking_truth=TrackingModel(sigma_v, correlation=truth_correlation))
+    label = "tracking + altimeter + attitude" if controls == "all" else controls
+    drawn = "" if truth_correlation in (None, correlation) else f", errors {truth_correlation} weighted {correlation}"
     return Study(config or apollo15_strip(), errors, cases=cases, seed=seed,
-                 name=study.pop("name", f"Apollo 15 strip, {'tracking + altimeter + attitude' if controls == 'all' else controls}, σ_V {sigma_v:g} m/s"), **study)
+                 name=study.pop("name", f"Apollo 15 strip, {label}, σ_V {sigma_v:g} m/s{drawn}"), **study)
 
 
 def cantilever_study(*, second: Literal["position", "orientation"] = "position", cases: int = 200, seed: int = 0,
