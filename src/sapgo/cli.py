@@ -152,7 +152,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
         files: dict[str, str | bytes] = {"report.txt": report, "control_effectiveness.csv": rep.effectiveness_csv(summary)}
         if plots:
             for i, sv in enumerate(ce.sigma_v):
-                files[f"control_effectiveness_{sv:g}.png"] = pl.control_effectiveness_png(ce, i)
+                files[f"control_effectiveness_{sv:.1f}.png"] = pl.control_effectiveness_png(ce, i)
         return _finish(args, report, to_json(summary), files)
     extra = {} if scale is None else {"scale": scale}
     if args.experiment == "apollo15":

@@ -66,8 +66,10 @@ def coverage(errors: np.ndarray, sigma: np.ndarray, ks=(1.0, 2.0, 3.0),
         lo = stats.beta.ppf(alpha / 2, hits, n - hits + 1) if hits > 0 else 0.0
         hi = stats.beta.ppf(1 - alpha / 2, hits + 1, n - hits) if hits < n else 1.0
         expected = float(2 * (stats.norm.cdf(k) if dof is None else stats.t.cdf(k, dof)) - 1)
-        out.append(Coverage(float(k), hits / n if n else float("nan"), expected, float(lo), float(hi), n,
-                            bool(lo <= expected <= hi)))
+        if n == 0:  # no sample: nothing shown, nothing passed
+            out.append(Coverage(float(k), float("nan"), expected, float("nan"), float("nan"), 0, False))
+            continue
+        out.append(Coverage(float(k), hits / n, expected, float(lo), float(hi), n, bool(lo <= expected <= hi)))
     return out
 
 

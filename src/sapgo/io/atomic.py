@@ -8,6 +8,12 @@ from pathlib import Path
 from typing import Mapping
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_outputs(files: Mapping[str | os.PathLike, str | bytes]) -> list[Path]:
     """Write several text files so that each appears complete or not at all.
 
@@ -40,6 +46,8 @@ def write_outputs(files: Mapping[str | os.PathLike, str | bytes]) -> list[Path]:
                 fh.write(text)
                 fh.flush()
                 os.fsync(fh.fileno())
+            # mkstemp creates 0600; results are ordinary files (umask applies).
+            os.chmod(tmp, 0o666 & ~_umask())
         existed = {target for _, target in staged if target.exists()}
         for tmp, target in staged:
             os.replace(tmp, target)

@@ -300,6 +300,8 @@ def _clustered_coverage(e: np.ndarray, s: np.ndarray, confidence: float, dof: in
     as independent clusters: ratio estimator, normal approximation).
     """
     base = coverage(e, s, confidence=confidence, dof=dof)
+    if e.size == 0:
+        return base
     ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
     n_c = ok.sum(axis=1).astype(float)
     keep = n_c > 0
@@ -321,8 +323,13 @@ def _clustered_coverage(e: np.ndarray, s: np.ndarray, confidence: float, dof: in
 
 
 def _rms(a: np.ndarray, axis=0) -> np.ndarray:
-    with np.errstate(invalid="ignore"):
-        return np.sqrt(np.nanmean(a ** 2, axis=axis)) if a.shape[axis] else np.full(a.shape[1:], np.nan)
+    """RMS over ``axis`` ignoring NaN; NaN where nothing is left (no warning)."""
+    if not a.shape[axis]:
+        return np.full(a.shape[1:], np.nan)
+    finite = np.isfinite(a)
+    n = finite.sum(axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt(np.sum(np.where(finite, a, 0.0) ** 2, axis=axis) / np.where(n > 0, n, np.nan))
 
 
 @dataclass(frozen=True)
@@ -464,7 +471,9 @@ class StudyResult:
             e, s = self.points("error")[:, :, components], self.points("std")[:, :, components]
         if station is not None:
             e, s = e[:, station], s[:, station]
-        return _clustered_coverage(e.reshape(len(e), -1), s.reshape(len(s), -1), confidence, self.dof)
+        K = len(e)
+        return _clustered_coverage(e.reshape(K, -1) if K else e.ravel(), s.reshape(K, -1) if K else s.ravel(),
+                                   confidence, self.dof)
 
     def nees(self) -> list[Nees]:
         """Per free station, the χ² test of its 3D position error."""
@@ -478,7 +487,6 @@ class StudyResult:
                 free = np.diag(C) > 0
                 if free.any():
                     vals.append(float(e[free] @ np.linalg.solve(C[np.ix_(free, free)], e[free])))
-            dof = 3 * len(vals)
             if not vals:
                 continue
             total = float(np.sum(vals))
