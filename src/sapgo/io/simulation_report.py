@@ -149,7 +149,7 @@ def study_text_report(summary: dict[str, Any]) -> str:
     n_shown = len(first["X"]["true_error"])
     for a, ax in enumerate(AXES):
         w(f"\nEXPECTED RMS ERROR VS TRUE ERROR IN {ax}-COORDINATES OF EXPOSURE STATIONS [m]\n")
-        head = "".join(f"{k + 1:>6}" for k in range(n_shown))
+        head = "".join(f"{k:>6}" for k in range(n_shown))
         w(f"  {'station':>7}  {'exp.':>6} |{'true error in case':^{6 * n_shown}} |{'last correction in case':^{6 * n_shown}} |\n")
         w(f"  {'':>7}  {'RMS':>6} |{head} |{head}"
           f" | {'over all cases:':<15} {'exp.':>6} {'true':>6} {'ratio':>6} {'≤3σ':>6} {'|Δ|>σ':>6}\n")
@@ -197,8 +197,8 @@ def study_text_report(summary: dict[str, Any]) -> str:
         for h in hist:
             steps = "  ".join(f"{i}: {s0:.3f}" + ("" if i == 0 or r is None or not np.isfinite(r) else f" ({r:.2g})")
                               for i, (s0, r) in enumerate(zip(h["sigma0_um"], h["max_correction_ratio"])))
-            w(f"  case {h['case'] + 1}: {steps} — {h['status'].replace('_', ' ')}\n")
-    w("\n(ratio = true RMS / expected RMS; ≤3σ: fraction of the station's X, Y, Z true errors within 3σ; "
+            w(f"  case {h['case']}: {steps} — {h['status'].replace('_', ' ')}\n")
+    w("\n(cases are numbered as drawn: case c from default_rng([seed, c]); ratio = true RMS / expected RMS; ≤3σ: fraction of the station's X, Y, Z true errors within 3σ; "
       "|Δ|>σ: cases whose last correction exceeded σ — Wong's validity test)\n")
     return out.getvalue()
 
