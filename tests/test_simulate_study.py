@@ -117,12 +117,14 @@ def test_simulate_cli_writes_every_output(tmp_path, capsys):
     assert "EXPECTED RMS ERROR VS TRUE ERROR IN X-COORDINATES OF EXPOSURE STATIONS" in text
     assert "tracking σ_V ±1 m/s" in text and "altimeter ±3 m" in text and "attitude" not in text.split("\n")[4]
     names = {p.name for p in out.iterdir()}
-    assert {"report.txt", "stations.csv", "centre_points.csv", "cases.csv", "summary.json"} <= names
+    assert {"report.txt", "stations.csv", "centre_points.csv", "cases.csv", "cases_points.csv", "summary.json",
+            "stations.png", "centre_points.png", "normalized_errors.png", "iterations.png"} <= names
     doc = json.loads(js.read_text())
     assert doc["cases"] == 12 and doc["converged"] == 12 and len(doc["stations"]) == 11
     assert doc["errors"]["tracking"]["sigma_v"] == 1.0 and doc["errors"]["attitude_sigma_arcsec"] is None
     rows = (out / "cases.csv").read_text().splitlines()
     assert len(rows) == 1 + 12 * 11 * 6
+    assert len((out / "cases_points.csv").read_text().splitlines()) == 1 + 12 * 105 * 3
 
 
 def test_simulate_cli_study_manifest_and_bad_input(tmp_path, capsys):

@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import __version__
 from ..geometry import rad_to_arcsec
-from ..simulate import AXES, ControlEffectiveness, StudyResult, TrackingModel, cases_table
+from ..simulate import AXES, ControlEffectiveness, StudyResult, TrackingModel, cases_table, points_table
 from .report import csv_table
 
 #: Cases shown individually, as the seeds' tables show five.
@@ -205,14 +205,17 @@ def study_text_report(summary: dict[str, Any]) -> str:
 
 def study_csv_tables(result: StudyResult, summary: dict[str, Any]) -> dict[str, str]:
     """``stations.csv`` (statistics per station), ``centre_points.csv``,
-    ``cases.csv`` (every case, station and component)."""
+    ``cases.csv`` (every case, station and component), ``cases_points.csv``
+    (every case, point and axis)."""
     scols = ["station"] + [f"{p}_{ax}" for p in ("expected", "true_rms", "last_correction_rms", "flagged")
                            for ax in AXES] + ["within_3sigma", "nees_mean", "nees_p"]
     ccols = ["photo", "point"] + [f"{p}_{ax}" for p in ("expected", "true_rms") for ax in AXES]
     header, rows = cases_table(result)
+    ph, prow = points_table(result)
     return {"stations.csv": csv_table(summary["stations"], scols),
             "centre_points.csv": csv_table(summary["centre_points"], ccols),
-            "cases.csv": csv_table([dict(zip(header, r)) for r in rows], header)}
+            "cases.csv": csv_table([dict(zip(header, r)) for r in rows], header),
+            "cases_points.csv": csv_table([dict(zip(ph, r)) for r in prow], ph)}
 
 
 # ---------------------------------------------------------------------------

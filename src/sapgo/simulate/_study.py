@@ -582,4 +582,18 @@ def cases_table(result: StudyResult) -> tuple[list[str], list[list]]:
     return header, rows
 
 
-__all__ = ["AXES", "Case", "Nees", "Study", "StudyResult", "Trend", "cases_table", "run_case", "run_study"]
+def points_table(result: StudyResult) -> tuple[list[str], list[list]]:
+    """All cases' raw numbers of the points, one row per case, point and axis
+    (adjusted pass and control points; check points: intersected)."""
+    header = ["case", "status", "point", "component", "true_error", "std", "last_correction"]
+    rows = []
+    for c in result.cases:
+        for k, pid in enumerate(result.truth.point_ids):
+            for a, ax in enumerate(AXES):
+                if np.isfinite(c.point_error[k, a]) or c.status != "converged":
+                    rows.append([c.case, c.status, pid, ax, c.point_error[k, a], c.point_std[k, a],
+                                 c.point_correction[k, a]])
+    return header, rows
+
+
+__all__ = ["AXES", "Case", "Nees", "Study", "StudyResult", "Trend", "cases_table", "points_table", "run_case", "run_study"]
