@@ -10,10 +10,12 @@ cluster, in any order of completion.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Literal, Sequence
@@ -139,7 +141,7 @@ def run_case(study: Study, case: int) -> Case:
     try:
         res = adjust(sim.block, scale=study.scale, max_iterations=study.max_iterations,
                      sigma0_rtol=study.sigma0_rtol, correction_tol=study.correction_tol)
-    except SapgoError as exc:
+    except (SapgoError, np.linalg.LinAlgError) as exc:  # one failed case, not a failed study
         nan6, nan3 = np.full((n, 6), np.nan), np.full((m, 3), np.nan)
         return Case(case, "failed", str(exc), 0, math.nan, 0, np.array([math.nan]), np.array([math.nan]),
                     nan6, nan6.copy(), nan6.copy(), np.zeros((n, 6), bool), np.full((3 * n, 3 * n), np.nan),
@@ -215,8 +217,6 @@ def run_study(study: Study, *, workers: int | None = None, scheduler: str | None
     K = int(study.cases)
     bar = _Progress(K, progress)
     results: dict[int, Case] = {}
-    chunk = max(1, min(25, K // (4 * max(1, workers or os.cpu_count() or 1)) or 1))
-    chunks = [list(range(i, min(K, i + chunk))) for i in range(0, K, chunk)]
     if scheduler is not None or client is not None:
         try:
             from distributed import Client, as_completed
@@ -226,64 +226,87 @@ def run_study(study: Study, *, workers: int | None = None, scheduler: str | None
         own = client is None
         if own:
             try:
-                client = Client(scheduler, timeout=30)
-            except (OSError, TimeoutError) as exc:
+                # Waits distributed.comm.timeouts.connect (30 s unless configured).
+                client = Client(scheduler)
+            except (OSError, TimeoutError, ValueError) as exc:
                 raise SapgoError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
+        futures = []
         try:
+            chunks = _chunks(K, sum(client.nthreads().values()))
             futures = client.map(_run_chunk, [study] * len(chunks), chunks, pure=False)
             for fut in as_completed(futures):
                 out = fut.result()
                 results.update((c.case, c) for c in out)
                 bar.advance(len(out))
+        except BaseException:
+            if futures and not own:
+                client.cancel(futures)  # a client we were lent keeps running otherwise
+            raise
         finally:
             if own:
                 client.close()
-    elif (workers or os.cpu_count() or 1) > 1 and K > 1:
+    elif (workers or _cpus()) > 1 and K > 1:
         from concurrent.futures import ProcessPoolExecutor, as_completed as done
         import multiprocessing as mp
         # spawn: no inherited BLAS threads or locks; each worker one BLAS thread.
         ctx = mp.get_context("spawn")
-        with _single_threaded_children(), ProcessPoolExecutor(max_workers=min(workers or os.cpu_count(), K),
-                                                              mp_context=ctx) as pool:
-            futs = [pool.submit(_run_chunk, study, ch) for ch in chunks]
+        n = min(workers or _cpus(), K)
+        with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
             # Workers spawn on submit and read the environment then.
-            _restore_threads()
-            for f in done(futs):
-                out = f.result()
-                results.update((c.case, c) for c in out)
-                bar.advance(len(out))
+            with _single_threaded_children():
+                futs = [pool.submit(_run_chunk, study, ch) for ch in _chunks(K, n)]
+            try:
+                for f in done(futs):
+                    out = f.result()
+                    results.update((c.case, c) for c in out)
+                    bar.advance(len(out))
+            except BaseException:
+                # Else leaving the with block waits for every chunk still queued.
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
     else:
-        for ch in chunks:
+        for ch in _chunks(K, 1):
             out = _run_chunk(study, ch)
             results.update((c.case, c) for c in out)
             bar.advance(len(out))
     return StudyResult(study, _truth(study.config), [results[c] for c in range(K)], time.perf_counter() - t0)
 
 
+def _cpus() -> int:
+    """CPUs this process may run on (the affinity mask, not the machine's count)."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:  # pragma: no cover - macOS, Windows
+        return os.cpu_count() or 1
+
+
+def _chunks(K: int, executors: int) -> list[list[int]]:
+    """Cases in runs of at most 25, about four per executor."""
+    chunk = max(1, min(25, K // (4 * max(1, executors))))
+    return [list(range(i, min(K, i + chunk))) for i in range(0, K, chunk)]
+
+
 _THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-_saved_threads: list[dict] = []
+_env_lock = threading.Lock()
 
 
-class _single_threaded_children:
+@contextlib.contextmanager
+def _single_threaded_children():
     """Spawned workers get one BLAS thread each (the parallelism is over
-    cases; threads on top would oversubscribe the cores)."""
-
-    def __enter__(self):
-        _saved_threads.append({v: os.environ.get(v) for v in _THREAD_VARS})
+    cases; threads on top would oversubscribe the cores). The environment is
+    process-wide: the lock keeps concurrent run_study calls from restoring
+    each other's values."""
+    with _env_lock:
+        saved = {v: os.environ.get(v) for v in _THREAD_VARS}
         os.environ.update({v: "1" for v in _THREAD_VARS})
-        return self
-
-    def __exit__(self, *exc) -> None:
-        _restore_threads()
-
-
-def _restore_threads() -> None:
-    if _saved_threads:
-        for v, old in _saved_threads.pop().items():
-            if old is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = old
+        try:
+            yield
+        finally:
+            for v, old in saved.items():
+                if old is None:
+                    os.environ.pop(v, None)
+                else:
+                    os.environ[v] = old
 
 
 # ---------------------------------------------------------------------------
