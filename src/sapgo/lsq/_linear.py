@@ -462,10 +462,10 @@ class SchurSystem:
             rows = row + np.arange(n * m).reshape(n, m)
             JwE, eidx, JwR, colsR = None, None, [], []
             for (s, idx), Jb in zip(g.uses, jacs):
-                Jw = np.einsum("nij,njk->nik", g.whitener, np.asarray(Jb, dtype=float).reshape(n, m, -1))
+                Jw = np.matmul(g.whitener, np.asarray(Jb, dtype=float).reshape(n, m, -1))
                 if s == E:
                     JwE, eidx = Jw * freeE[idx][:, None, :], idx
-                    np.add.at(NEE, idx, np.einsum("nmk,nml->nkl", JwE, JwE))
+                    np.add.at(NEE, idx, np.matmul(np.swapaxes(JwE, 1, 2), JwE))
                     np.add.at(bE, idx, np.einsum("nmk,nm->nk", JwE, rw))
                     continue
                 u = index[s][idx]
@@ -476,7 +476,7 @@ class SchurSystem:
                 JwR.append(Jw)
                 colsR.append(cols)
             if JwE is not None and JwR:
-                W = np.einsum("nmk,nmw->nwk", JwE, np.concatenate(JwR, axis=2))
+                W = np.matmul(np.swapaxes(np.concatenate(JwR, axis=2), 1, 2), JwE)
                 cols = np.concatenate(colsR, axis=1)
                 keep = cols >= 0
                 pe.append(np.broadcast_to(eidx[:, None], cols.shape)[keep])
@@ -608,11 +608,12 @@ class SchurSystem:
         rank[orders[k]] = np.arange(nb)
         return np.argsort(rank[blk], kind="stable").astype(np.intp), widths[k]
 
-    def _band_index(self) -> list:
-        """Where N_RR's lower entries and each point's clique of lower pairs
-        land in the band storage of S, and where each clique's full w×w
-        block sits in the band of S⁻¹ (``zb[|i−j|, min(i, j)]``). Depends only
-        on the pattern, the same in every iteration: cached with the ordering.
+    def _band_index(self) -> tuple[np.ndarray, list]:
+        """Where every entry of N_RR and of each point's w×w clique sits in
+        the band storage, ``flat = |i−j|·n + min(i, j)`` in the permuted
+        order — the same for S (scattered) and for S⁻¹ (gathered). Depends
+        only on the pattern, the same in every iteration: cached with the
+        ordering.
         """
         cache = self._problem_cache
         if len(cache) == 2:
@@ -625,33 +626,37 @@ class SchurSystem:
             pos[perm] = np.arange(nR, dtype=itype)
             coo = self.NRR.tocoo()
             pr, pc = pos[coo.row], pos[coo.col]
-            low = pr >= pc
-            keeps, flats, cliques = [low], [(pr - pc)[low] * nR + pc[low]], []
+            cliques = []
             for _, cc, _ in self.coupling:
                 q = pos[cc]
                 R, C = q[:, :, None], q[:, None, :]
-                keep = R >= C
-                keeps.append(keep)
-                flats.append(((R - C) * nR + C)[keep])
                 cliques.append(np.abs(R - C) * nR + np.minimum(R, C))
-            cache.append((keeps, np.concatenate(flats), cliques))
+            cache.append((np.abs(pr - pc) * nR + np.minimum(pr, pc), cliques))
         return cache[2]
 
     def _reduce_band(self, NEE_inv: np.ndarray, lam: float) -> tuple[np.ndarray, list]:
-        """Lower band storage of the permuted, equilibrated S, and the G_e."""
+        """Lower band storage of the permuted, equilibrated S, and the G_e.
+
+        N_RR and every clique are symmetric and scattered whole: each
+        off-diagonal entry lands twice on its band position, the diagonal
+        once, so the off-diagonal rows are halved afterwards (no masks).
+        """
         _, b = self._band
-        nR = self.nR
-        keeps, flat, _ = self._band_index()
+        size = (b + 1) * self.nR
+        flatN, cliques = self._band_index()
         coo = self.NRR.tocoo()
         d = 1.0 / self.dR
-        vals = [(coo.data * d[coo.row] * d[coo.col] * np.where(coo.row == coo.col, 1.0 + lam, 1.0))[keeps[0]]]
+        Sb = np.bincount(flatN, weights=coo.data * d[coo.row] * d[coo.col]
+                         * np.where(coo.row == coo.col, 1.0 + lam, 1.0), minlength=size)
         G = []
-        for (P, cc, W), keep in zip(self.coupling, keeps[1:]):
+        for (P, cc, W), flat in zip(self.coupling, cliques):
             Gp = NEE_inv[P] @ W
             G.append((P, cc, Gp))
             dc = d[cc][:, None, :]
-            vals.append(-np.einsum("pkw,pkv->pwv", W * dc, Gp * dc)[keep])
-        Sb = np.bincount(flat, weights=np.concatenate(vals), minlength=(b + 1) * nR).reshape(b + 1, nR)
+            T = np.matmul(np.swapaxes(W * dc, 1, 2), Gp * dc)
+            Sb -= np.bincount(flat.ravel(), weights=T.ravel(), minlength=size)
+        Sb = Sb.reshape(b + 1, self.nR)
+        Sb[1:] *= 0.5
         return Sb, G
 
     def _reduce(self, NEE_inv: np.ndarray, NRR: np.ndarray) -> tuple[np.ndarray, list]:
@@ -754,7 +759,7 @@ class SchurSystem:
             self.condition = float(np.sqrt(piv.max() / piv.min()))
             self.eig_max, self.eig_min = float(piv.max()), float(piv.min())
         self._solve = solve
-        self._inverse = lambda: _BandQ(cb, perm, d, self._band_index()[2])
+        self._inverse = lambda: _BandQ(cb, perm, d, self._band_index()[1])
         self._lam, self._G, self._NEE_inv, self._cov = lam, G, NEE_inv, None
         return True
 
