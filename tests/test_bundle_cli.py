@@ -460,3 +460,57 @@ def test_horizontal_and_vertical_control(tmp_path, capsys):
         assert abs(q["XYZ"[j]] - truth[pid][j]) < 4 * q["s" + "XYZ"[j]]
     assert "horizontal control 1, vertical control 1" in stdout
     assert any(line.split()[:2] == [hid, "horizontal"] for line in stdout.splitlines())
+
+
+def _cross_table(rows: list[tuple[str, str, float]]) -> str:
+    """photo_a, photo_b and a cross block ρ·σ² on the diagonal (σ 0.5 m)."""
+    head = "photo_a,photo_b," + ",".join(f"c{a}{b}" for a in "XYZ" for b in "XYZ") + "\n"
+    out = head
+    for a, b, rho in rows:
+        c = np.eye(3) * rho * 0.25
+        out += f"{a},{b}," + ",".join(f"{v:g}" for v in c.ravel()) + "\n"
+    return out
+
+
+CROSS_TOML = lambda t: t.replace('[station_positions]\nfile = "stations.csv"\n',  # noqa: E731
+                                 '[station_positions]\nfile = "stations.csv"\ncross_covariance = "cross.csv"\n')
+
+
+def test_station_cross_covariance_from_a_project(tmp_path, capsys):
+    """Tracking correlated along the orbit: the joint covariance from the
+    station table's σ and a table of cross blocks equals the API's joint
+    StationPriors, and changes the result."""
+    from sapgo.bundle import adjust
+    from sapgo.io.bundle_project import load_bundle_project
+    project = build(tmp_path, Case({PROJECT: CROSS_TOML}))
+    pairs = [("2", "3", 0.8), ("3", "4", 0.8), ("2", "4", 0.6)]
+    (project.parent / "cross.csv").write_text(_cross_table(pairs))
+    pr = load_bundle_project(project)
+    C = pr.block.stations.covariance
+    ids = list(pr.block.stations.photo)
+    assert C.shape == (3 * len(ids), 3 * len(ids))
+    a, b = ids.index("2"), ids.index("4")
+    np.testing.assert_allclose(C[3 * a:3 * a + 3, 3 * b:3 * b + 3], np.eye(3) * 0.6 * 0.25)
+    np.testing.assert_allclose(C[3 * a:3 * a + 3, 3 * a:3 * a + 3], np.eye(3) * 0.25)
+    correlated = adjust(pr.block)
+    plain = adjust(load_bundle_project(build(tmp_path / "plain", Case())).block)
+    assert correlated.lsq.converged and not np.allclose(correlated.orientation_std, plain.orientation_std)
+    assert main(["adjust", str(project), "--quiet"]) == 0
+
+
+@pytest.mark.parametrize("rows, line, fld, says", [
+    ([("2", "99", 0.5)], 2, "photo_b", "photo '99' has no station position"),
+    ([("3", "3", 0.5)], 2, "photo_b", "own covariance comes from the station table"),
+    ([("2", "3", 0.5), ("3", "2", 0.5)], 3, "photo_b", "given twice (first on line 2)"),
+    ([("2", "3", 1.5)], None, None, "not positive definite"),
+])
+def test_station_cross_covariance_bad_input(tmp_path, capsys, rows, line, fld, says):
+    project = build(tmp_path, Case({PROJECT: CROSS_TOML}))
+    (project.parent / "cross.csv").write_text(_cross_table(rows))
+    out = tmp_path / "out"
+    assert main(["adjust", str(project), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cross.csv" in err and says in err, err
+    if line is not None:
+        assert f"cross.csv:{line}" in err and f"field '{fld}'" in err, err
+    assert not out.exists()

@@ -45,6 +45,7 @@ Example (``examples/block/project.toml``)::
     [station_positions]     # optional: tracking
     file = "stations.csv"   # photo, X_c, Y_c, Z_c, [sX, sY, sZ], [rXY, rXZ, rYZ]
     sigma = [1.0, 1.0, 1.0]
+    cross_covariance = "stations_cov.csv"   # optional: photo_a, photo_b, cXX, cXY, …, cZZ [ground²]
 
     [attitudes]             # optional: stellar camera
     file = "attitudes.csv"  # photo, omega, phi, kappa, [somega, sphi, skappa], [r_omega_phi, r_omega_kappa, r_phi_kappa]
@@ -508,11 +509,11 @@ def load_bundle_project(path: str | Path) -> BundleProject:
         sigma0 = float(np.sqrt(image.covariance[0, 0, 0]))
 
     def priors(name: str, cols: tuple[str, ...], sig_cols: tuple[str, ...], corr_cols: tuple[str, ...],
-               fv: float, fsig: float):
+               fv: float, fsig: float, cross: bool = False):
         sec = _section(doc, name, path, required=False)
         if not sec:
             return None
-        _check_keys(sec, {"file", "sigma"}, path, name)
+        _check_keys(sec, {"file", "sigma"} | ({"cross_covariance"} if cross else set()), path, name)
         t = _table(sec, path, name, ("photo",) + cols, sig_cols + corr_cols)
         files[name] = t.path
         phs, first = [], {}
@@ -526,9 +527,13 @@ def load_bundle_project(path: str | Path) -> BundleProject:
         cov = _row_covariances(t, list(range(len(t))), sig_cols, corr_cols,
                                _sigmas(sec.get("sigma"), 3, path, f"{name}.sigma"), fsig,
                                fallback=f"give the σ (sigma = [...] in [{name}], or columns {', '.join(sig_cols)})")
-        return phs, vals, np.array(cov).reshape(-1, 3, 3)
+        cov = np.array(cov).reshape(-1, 3, 3)
+        if cross and "cross_covariance" in sec:
+            cov = _cross_covariance(sec, path, name, phs, cov, fsig)
+        return phs, vals, cov
 
-    st = priors("station_positions", ("X_c", "Y_c", "Z_c"), ("sX_c", "sY_c", "sZ_c"), ("rXY", "rXZ", "rYZ"), fg, fg)
+    st = priors("station_positions", ("X_c", "Y_c", "Z_c"), ("sX_c", "sY_c", "sZ_c"), ("rXY", "rXZ", "rYZ"), fg, fg,
+                cross=True)
     at = priors("attitudes", ("omega", "phi", "kappa"), ("somega", "sphi", "skappa"),
                 ("r_omega_phi", "r_omega_kappa", "r_phi_kappa"), fa, fas)
 
@@ -564,6 +569,52 @@ def load_bundle_project(path: str | Path) -> BundleProject:
         ranges=ranges, surface=surface, sigma0=sigma0)
     return BundleProject(path=path, title=str(doc.get("title", path.stem)), units=units, block=block,
                          options=options, files=files)
+
+
+#: Entries of one 3×3 cross-covariance block between two stations.
+_CROSS = tuple(f"c{a}{b}" for a in "XYZ" for b in "XYZ")
+
+
+def _cross_covariance(sec: dict, path: Path, name: str, photos: list[str], blocks: np.ndarray,
+                      scale: float) -> np.ndarray:
+    """The joint (3n × 3n) covariance of the tracked stations: their own 3×3
+    blocks from the station table, the cross blocks from a table
+    ``photo_a, photo_b, cXX, cXY, …, cZZ`` (Cov(station a, station b) [ground
+    units²], rows X_c, Y_c, Z_c of a, columns of b); pairs not listed are
+    uncorrelated. Orbit tracking correlates all stations of a pass."""
+    file = sec["cross_covariance"]
+    if not isinstance(file, str):
+        raise InputError('expected cross_covariance = "TABLE.csv"', file=str(path), field=f"{name}.cross_covariance")
+    t = read_table(path.parent / file, required=("photo_a", "photo_b") + _CROSS)
+    at = {p: k for k, p in enumerate(photos)}
+    n = len(photos)
+    full = np.zeros((3 * n, 3 * n))
+    for k in range(n):
+        full[3 * k:3 * k + 3, 3 * k:3 * k + 3] = blocks[k]
+    seen: dict[tuple[int, int], int] = {}
+    values = t.numbers(_CROSS) * scale ** 2
+    for i in range(len(t)):
+        ab = []
+        for col in ("photo_a", "photo_b"):
+            ph = t.rows[i][col]
+            if ph not in at:
+                raise t.error(i, col, f"photo '{ph}' has no station position in the [{name}] table")
+            ab.append(at[ph])
+        a, b = ab
+        if a == b:
+            raise t.error(i, "photo_b", "a station's own covariance comes from the station table (σ and "
+                          "correlation columns); list pairs of different stations here")
+        key = (min(a, b), max(a, b))
+        if key in seen:
+            raise t.error(i, "photo_b", f"the pair is given twice (first on line {seen[key]})")
+        seen[key] = t.lines[i]
+        C = values[i].reshape(3, 3)
+        full[3 * a:3 * a + 3, 3 * b:3 * b + 3] = C
+        full[3 * b:3 * b + 3, 3 * a:3 * a + 3] = C.T
+    if np.linalg.eigvalsh(full).min() <= 0:
+        raise InputError("the joint covariance of the station positions (station table with these cross blocks) "
+                         "is not positive definite", file=str(t.path))
+    return full
 
 
 def _read_surface(doc: dict, path: Path, files: dict[str, Path], pt_ids: dict[str, int], roles: dict[str, str],
