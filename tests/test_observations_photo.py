@@ -8,7 +8,7 @@ import pytest
 from blocks import block_problem, make_block
 
 from sapgo.geometry.camera import collinearity
-from sapgo.lsq import ObservationGroup, Problem, check_group_jacobian, numerical_jacobian, solve
+from sapgo.lsq import Problem, check_group_jacobian, solve
 from sapgo.observations.attitude import attitude_group
 from sapgo.observations.camera_range import range_group, range_model
 from sapgo.observations.image import image_group, image_model

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from sapgo.cli import main
-from sapgo.simulate import (ObservationErrors, Study, apollo15_strip, apollo15_study, cantilever_study,
-                            control_effectiveness, run_case, run_study)
+from sapgo.simulate import apollo15_study, cantilever_study, control_effectiveness, run_case, run_study
 
 #: Expected RMS errors of stations 2–11 [m], Tables 2, 3, 4 (all controls, σ_V = 0.5 m/s).
 TABLE_2_4 = np.array([

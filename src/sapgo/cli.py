@@ -8,6 +8,7 @@ Every command has a Python twin:
 ``sapgo surface``           :func:`sapgo.threed.surface_orientation`
 ``sapgo network``           :func:`sapgo.io.krumm.krumm_problem` and :func:`sapgo.lsq.solve`
 ``sapgo adjust``            :func:`sapgo.io.bundle_project.run_bundle_project`
+``sapgo slope``             :func:`sapgo.io.slope_project.run_slope_project` (:func:`sapgo.slope.slope`)
 ``sapgo simulate``          :func:`sapgo.simulate.run_study` (:func:`~sapgo.simulate.apollo15_study`,
                             :func:`~sapgo.simulate.cantilever_study`, :func:`sapgo.io.study_project.load_study`),
                             :func:`sapgo.simulate.control_effectiveness`
@@ -21,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -30,23 +30,10 @@ from . import __version__
 from .errors import InputError, SapgoError
 
 
-def _finish(args: argparse.Namespace, report: str, json_text: str, tables: dict[str, str]) -> int:
+def _finish(args: argparse.Namespace, report: str, json_text: str, tables: dict[str, str | bytes]) -> int:
     """Write ``--out DIR`` tables and ``--json PATH`` atomically, then print the report."""
-    from .io import write_outputs
-    files: dict[Path, str] = {}
-    if getattr(args, "out", None):
-        files.update({Path(args.out) / name: text for name, text in tables.items()})
-    if args.json:
-        files[Path(args.json)] = json_text
-    if files:
-        try:
-            write_outputs(files)
-        except OSError as exc:
-            where = exc.filename if exc.filename is not None else ", ".join(map(str, files))
-            raise SapgoError(f"cannot write {where}: {exc.strerror or exc}") from None
-    if not args.quiet:
-        sys.stdout.write(report)
-    return 0
+    from .io.atomic import deliver
+    return deliver(report, json_text, tables, out=getattr(args, "out", None), json_path=args.json, quiet=args.quiet)
 
 
 def _cmd_threed(args: argparse.Namespace) -> int:
@@ -259,6 +246,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--json", metavar="PATH", help="write the summary as JSON")
     m.add_argument("--quiet", action="store_true", help="no report, no progress bar")
     m.set_defaults(func=_cmd_study)
+
+    from .io.slope_project import add_parser as add_slope_parser
+    add_slope_parser(sub)
 
     k = sub.add_parser("network", help="adjust a geodetic network given in the Krumm format "
                        "(distances, angles, directions, azimuths, heights; fixed or free datum)")

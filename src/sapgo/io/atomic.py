@@ -62,3 +62,28 @@ def write_outputs(files: Mapping[str | os.PathLike, str | bytes]) -> list[Path]:
             tmp.unlink(missing_ok=True)
         raise
     return [t for _, t in staged]
+
+
+def deliver(report: str, json_text: str, tables: Mapping[str, str | bytes], *, out: str | os.PathLike | None,
+            json_path: str | os.PathLike | None, quiet: bool) -> int:
+    """What every command does at its end: write the ``tables`` into the
+    directory ``out`` and the JSON to ``json_path`` — all atomically, or none
+    (an unwritable place is a :class:`sapgo.errors.SapgoError`) — then print
+    the report unless ``quiet``. Returns the exit status 0."""
+    import sys
+
+    from ..errors import SapgoError
+    files: dict[Path, str | bytes] = {}
+    if out:
+        files.update({Path(out) / name: text for name, text in tables.items()})
+    if json_path:
+        files[Path(json_path)] = json_text
+    if files:
+        try:
+            write_outputs(files)
+        except OSError as exc:
+            where = exc.filename if exc.filename is not None else ", ".join(map(str, files))
+            raise SapgoError(f"cannot write {where}: {exc.strerror or exc}") from None
+    if not quiet:
+        sys.stdout.write(report)
+    return 0

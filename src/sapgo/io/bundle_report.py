@@ -23,7 +23,7 @@ from .bundle_project import BundleProject
 from .report import csv_table as _csv
 from .report import verdict_lines
 
-__all__ = ["bundle_csv_tables", "bundle_summary", "bundle_text_report", "to_json"]
+__all__ = ["bundle_csv_tables", "bundle_summary", "bundle_text_report"]
 
 _ANG = ("omega", "phi", "kappa")
 _SYM = {"X_c": "X_c", "Y_c": "Y_c", "Z_c": "Z_c", "omega": "ω", "phi": "φ", "kappa": "κ"}
