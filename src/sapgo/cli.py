@@ -12,6 +12,8 @@ Every command has a Python twin:
 ``sapgo simulate``          :func:`sapgo.simulate.run_study` (:func:`~sapgo.simulate.apollo15_study`,
                             :func:`~sapgo.simulate.cantilever_study`, :func:`sapgo.io.study_project.load_study`),
                             :func:`sapgo.simulate.control_effectiveness`
+``sapgo calibrate``         :func:`sapgo.io.calibration_project.run_calibration_project`;
+                            ``--simulate``: :func:`sapgo.calibrate.simulate_calibration`
 ==========================  ===================================================
 
 Errors in the input print one line naming file, line and field, and exit
@@ -258,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--json", metavar="PATH", help="write the results as JSON")
     k.add_argument("--quiet", action="store_true")
     k.set_defaults(func=_cmd_network)
+
+    from .io.calibration_project import add_parser as add_calibrate_parser
+    add_calibrate_parser(sub)
     return p
 
 

@@ -1,0 +1,224 @@
+"""Simulated camera calibrations: predicted σ checked by true errors
+(Wong 1975, "Camera calibration", Table 2).
+
+The seeds' case is a return-beam-vidicon (RBV) television camera of ERTS-1:
+a 126-mm lens with a narrow 16.2° field of view, 81 reseau points in a 9×9
+array over the format, reseau coordinates measured with ±2 µm and the
+directional angles α, β with ±2″, ±4″ and ±10″ (cases 1, 2, 3). The field
+of view is taken across the diagonal of a square format (the RBV's is
+square), so the format side is ``2 f tan(8.1°)/√2`` = 25.36 mm — the RBV's
+one-inch (25.4 mm) vidicon — and the outer reseau points lie on its edges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ..geometry import arcsec_to_rad
+from ..statistics import Coverage, coverage
+from ._calibrate import calibrate
+from ._model import ORIENTATION, directional_angles, interior_components
+
+#: The seeds' camera: principal distance [m], field of view (diagonal) [rad], reseau array.
+RBV_FOCAL_LENGTH = 0.126
+RBV_FIELD_OF_VIEW = float(np.radians(16.2))
+RBV_GRID = (9, 9)
+#: σ of the reseau coordinates [m] and of the directional angles in cases 1, 2, 3 [arc-seconds].
+RBV_RESEAU_SIGMA = 2e-6
+WONG1975_ANGLE_SIGMA = (2.0, 4.0, 10.0)
+
+
+def format_side(f: float = RBV_FOCAL_LENGTH, field_of_view: float = RBV_FIELD_OF_VIEW) -> float:
+    """Side of a square format whose diagonal subtends ``field_of_view`` at the
+    perspective centre: ``2 f tan(fov/2) / √2`` [m]."""
+    return float(2.0 * f * np.tan(field_of_view / 2.0) / np.sqrt(2.0))
+
+
+def reseau_grid(f: float = RBV_FOCAL_LENGTH, field_of_view: float = RBV_FIELD_OF_VIEW,
+                grid: Sequence[int] = RBV_GRID) -> np.ndarray:
+    """Reseau points in a rectangular array over the square format, centred on
+    the origin, row by row from the lower left; shape (nx·ny, 2) [m]."""
+    nx, ny = (int(g) for g in grid)
+    if nx < 1 or ny < 1:
+        raise ValueError(f"grid must be at least 1 × 1, got {grid!r}")
+    half = format_side(f, field_of_view) / 2.0
+    xs = np.linspace(-half, half, nx) if nx > 1 else np.zeros(1)
+    ys = np.linspace(-half, half, ny) if ny > 1 else np.zeros(1)
+    return np.array([[x, y] for y in ys for x in xs])
+
+
+def _rms(a: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(a ** 2, axis=0)) if len(a) else np.full(a.shape[1:], np.nan)
+
+
+@dataclass
+class CalibrationSimulation:
+    """K independent simulated calibrations of the same configuration.
+
+    Arrays of shape (K, p) follow ``parameter_names`` (SI units, radians).
+
+    Attributes
+    ----------
+    parameter_names : tuple of str
+    truth : ndarray, shape (p,)
+    reseau : ndarray, shape (n, 2)
+        True reseau coordinates [m].
+    angle_sigma, reseau_sigma : float
+        σ of α, β [rad] and of the reseau coordinates [m].
+    estimates, std, std_apriori, true_errors, last_corrections : ndarray, shape (K, p)
+        ``std`` a posteriori (as the seeds' programs printed), ``std_apriori``
+        from the stated σ alone.
+    correlations : ndarray, shape (K, p, p)
+    sigma0 : ndarray, shape (K,)
+    status : list of str
+    seed : int
+    redundancy : int
+    """
+
+    parameter_names: tuple[str, ...]
+    truth: np.ndarray
+    reseau: np.ndarray
+    angle_sigma: float
+    reseau_sigma: float
+    estimates: np.ndarray
+    std: np.ndarray
+    std_apriori: np.ndarray
+    true_errors: np.ndarray
+    last_corrections: np.ndarray
+    correlations: np.ndarray
+    sigma0: np.ndarray
+    status: list[str]
+    seed: int
+    redundancy: int
+
+    @property
+    def cases(self) -> int:
+        return self.estimates.shape[0]
+
+    @property
+    def converged(self) -> np.ndarray:
+        return np.array([s == "converged" for s in self.status], dtype=bool)
+
+    def index(self, name: str) -> int:
+        return self.parameter_names.index(name)
+
+    def expected_rms(self, scale: str = "a priori") -> np.ndarray:
+        """Root mean square of the predicted σ over converged cases, shape (p,)."""
+        s = self.std_apriori if scale == "a priori" else self.std
+        return _rms(s[self.converged])
+
+    def true_rms(self) -> np.ndarray:
+        """Root mean square of the true errors over converged cases, shape (p,)."""
+        return _rms(self.true_errors[self.converged])
+
+    def max_last_correction(self) -> np.ndarray:
+        """Largest |last correction| per parameter over all cases, shape (p,)."""
+        return np.max(np.abs(self.last_corrections), axis=0) if self.cases else np.full(len(self.truth), np.nan)
+
+    def mean_correlation(self, a: str, b: str) -> float:
+        """Mean over converged cases of the correlation between two parameters."""
+        r = self.correlations[self.converged][:, self.index(a), self.index(b)]
+        return float(np.mean(r)) if r.size else float("nan")
+
+    def coverage(self, scale: str = "a posteriori", confidence: float = 0.99) -> dict[str, list[Coverage]]:
+        """Per parameter, the fractions of true errors within 1σ, 2σ, 3σ.
+
+        A posteriori σ are judged against Student's t with the redundancy as
+        degrees of freedom, a priori σ against the normal law.
+        """
+        s = self.std_apriori if scale == "a priori" else self.std
+        dof = None if scale == "a priori" else self.redundancy
+        ok = self.converged
+        return {p: coverage(self.true_errors[ok, k], s[ok, k], confidence=confidence, dof=dof)
+                for k, p in enumerate(self.parameter_names) if np.any(s[:, k] > 0)}
+
+    def within(self, k: float = 3.0, scale: str = "a posteriori") -> np.ndarray:
+        """Fraction of converged cases whose true error is within kσ, per parameter, shape (p,)."""
+        s = self.std_apriori if scale == "a priori" else self.std
+        ok = self.converged
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.mean(np.abs(self.true_errors[ok]) <= k * s[ok], axis=0)
+
+    def all_within(self, k: float = 3.0, scale: str = "a posteriori") -> float:
+        """Fraction of converged cases in which every parameter's true error is within kσ."""
+        s = self.std_apriori if scale == "a priori" else self.std
+        ok = self.converged
+        free = np.any(s > 0, axis=0)
+        return float(np.mean(np.all(np.abs(self.true_errors[ok][:, free]) <= k * s[ok][:, free], axis=1)))
+
+
+def simulate_calibration(*, angle_sigma: float = float(arcsec_to_rad(2.0)), reseau_sigma: float = RBV_RESEAU_SIGMA,
+                         cases: int = 500, seed: int = 1975, f: float = RBV_FOCAL_LENGTH,
+                         field_of_view: float = RBV_FIELD_OF_VIEW, grid: Sequence[int] = RBV_GRID,
+                         reseau: np.ndarray | None = None, principal_point: Sequence[float] = (0.0, 0.0),
+                         rotation: Sequence[float] = (0.0, 0.0, 0.0), distortion: Sequence[str] = (),
+                         distortion_truth: Sequence[float] | None = None, **options) -> CalibrationSimulation:
+    """Simulate calibrations and compare the predicted σ with the true errors.
+
+    From the true interior orientation, the true rotation and the true reseau
+    coordinates, compute error-free α, β by :func:`directional_angles`,
+    perturb reseau coordinates and angles by their σ, calibrate, and keep σ,
+    correlations, true errors and last corrections. Case ``c`` draws from
+    ``numpy.random.default_rng([seed, c])`` — first the reseau errors (n × 2),
+    then the angle errors (n × 2), both standard normal scaled by σ — so any
+    case can be reproduced alone, and runs with different σ but the same seed
+    share their draws (common random numbers).
+
+    Parameters
+    ----------
+    angle_sigma : float
+        σ of α and β [rad].
+    reseau_sigma : float
+        σ of the reseau coordinates [m].
+    cases, seed : int
+    f, field_of_view, grid
+        The camera and its reseau array (defaults: the RBV of the seeds).
+    reseau : ndarray (n, 2), optional
+        True reseau coordinates [m], replacing the array.
+    principal_point : (x_p, y_p) [m]
+    rotation : (ω, φ, κ) [rad], the camera in the instrument frame.
+    distortion : sequence of str
+        Distortion terms to adjust (``()``, ``("k1",)``, ``("k1", "k2")``).
+    distortion_truth : their true values (default zero) [m⁻², m⁻⁴].
+    **options
+        ``method``, ``max_iterations``, ``sigma0_rtol``, ``correction_tol``,
+        ``eliminate`` of :func:`sapgo.calibrate.calibrate`.
+    """
+    bad = set(options) - {"method", "max_iterations", "sigma0_rtol", "correction_tol", "eliminate"}
+    if bad:
+        raise TypeError(f"unexpected keyword argument(s) {sorted(bad)}")
+    if cases < 1:
+        raise ValueError(f"cases must be at least 1, got {cases}")
+    if not (angle_sigma > 0 and reseau_sigma > 0):
+        raise ValueError("angle_sigma and reseau_sigma must be positive")
+    xy = reseau_grid(f, field_of_view, grid) if reseau is None else np.asarray(reseau, dtype=float)
+    n = xy.shape[0]
+    distortion = tuple(distortion)
+    dtrue = np.zeros(len(distortion)) if distortion_truth is None else np.asarray(distortion_truth, dtype=float)
+    names = interior_components(distortion) + ORIENTATION
+    truth = np.concatenate([[principal_point[0], principal_point[1], f], dtrue, np.asarray(rotation, dtype=float)])
+    ni = 3 + len(distortion)
+    true_angles, _ = directional_angles(np.tile(truth[:ni], (n, 1)), np.tile(truth[ni:], (n, 1)), xy)
+    p = len(names)
+    out = {k: np.zeros((cases, p)) for k in ("est", "std", "std0", "err", "last")}
+    corr = np.zeros((cases, p, p))
+    sig0, status, redundancy = np.zeros(cases), [], 0
+    for c in range(cases):
+        rng = np.random.default_rng([seed, c])
+        xy_obs = xy + reseau_sigma * rng.standard_normal((n, 2))
+        ang_obs = true_angles + angle_sigma * rng.standard_normal((n, 2))
+        r = calibrate(xy_obs, ang_obs, reseau_sigma=reseau_sigma, angle_sigma=angle_sigma,
+                      distortion=distortion, **options)
+        err = r.parameters - truth
+        err[ni:] = (err[ni:] + np.pi) % (2 * np.pi) - np.pi
+        out["est"][c], out["std"][c], out["std0"][c] = r.parameters, r.std, r.std_apriori
+        out["err"][c], out["last"][c] = err, r.last_corrections
+        corr[c] = r.correlation
+        sig0[c] = r.sigma0
+        status.append(r.lsq.status)
+        redundancy = r.redundancy
+    return CalibrationSimulation(names, truth, xy, float(angle_sigma), float(reseau_sigma), out["est"], out["std"],
+                                 out["std0"], out["err"], out["last"], corr, sig0, status, seed, redundancy)
