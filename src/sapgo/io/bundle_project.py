@@ -90,7 +90,7 @@ from ..errors import DatumError, InputError
 from .tables import Table, read_table
 from .manifest import check_keys as _check_keys
 from .manifest import number as _number
-from .manifest import read_toml, sigmas
+from .manifest import adjustment_options, read_toml, sigmas
 from .manifest import section as _section
 from .manifest import unit as _unit
 from .units import angle_factor, length_factor
@@ -261,26 +261,7 @@ def _read_adjustment(doc: dict, path: Path, fs: float) -> tuple[float | None, di
     _check_keys(sec, {"sigma0", "scale", "max_iterations", "sigma0_rtol", "correction_tol", "method"}, path,
                 "adjustment")
     sigma0 = _number(sec["sigma0"], path, "adjustment.sigma0", positive=True) * fs if "sigma0" in sec else None
-    options: dict[str, Any] = {}
-    if "scale" in sec:
-        if sec["scale"] not in ("a posteriori", "a priori"):
-            raise InputError('expected "a posteriori" or "a priori"', file=str(path), field="adjustment.scale")
-        options["scale"] = sec["scale"]
-    if "max_iterations" in sec:
-        mi = sec["max_iterations"]
-        if not isinstance(mi, int) or isinstance(mi, bool) or mi < 1:
-            raise InputError(f"expected a positive integer, got {mi!r}", file=str(path),
-                             field="adjustment.max_iterations")
-        options["max_iterations"] = mi
-    for key in ("sigma0_rtol", "correction_tol"):
-        if key in sec:
-            options[key] = _number(sec[key], path, f"adjustment.{key}", positive=True)
-    if "method" in sec:
-        if sec["method"] not in ("gauss-newton", "levenberg-marquardt"):
-            raise InputError('expected "gauss-newton" or "levenberg-marquardt"', file=str(path),
-                             field="adjustment.method")
-        options["method"] = sec["method"]
-    return sigma0, options
+    return sigma0, adjustment_options(sec, path)
 
 
 def _read_cameras(doc: dict, path: Path, fi: float) -> list[Camera]:

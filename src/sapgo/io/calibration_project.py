@@ -58,7 +58,7 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError, SapgoError
 from ..geometry import arcsec_to_rad, format_dms, rad_to_arcsec
-from .manifest import check_keys, number, read_toml, section, sigmas, unit
+from .manifest import adjustment_options, check_keys, number, read_toml, section, sigmas, unit
 from .report import csv_table, to_json, verdict_lines
 from .tables import Table, read_table
 from .units import ANGLE, angle_factor, length_factor
@@ -195,26 +195,7 @@ def _read_adjustment(doc: dict, path: Path) -> tuple[float, dict[str, Any]]:
     check_keys(sec, {"sigma0", "scale", "max_iterations", "sigma0_rtol", "correction_tol", "method"}, path,
                "adjustment")
     sigma0 = number(sec["sigma0"], path, "adjustment.sigma0", positive=True) if "sigma0" in sec else 1.0
-    options: dict[str, Any] = {}
-    if "scale" in sec:
-        if sec["scale"] not in ("a posteriori", "a priori"):
-            raise InputError('expected "a posteriori" or "a priori"', file=str(path), field="adjustment.scale")
-        options["scale"] = sec["scale"]
-    if "max_iterations" in sec:
-        mi = sec["max_iterations"]
-        if not isinstance(mi, int) or isinstance(mi, bool) or mi < 1:
-            raise InputError(f"expected a positive integer, got {mi!r}", file=str(path),
-                             field="adjustment.max_iterations")
-        options["max_iterations"] = mi
-    for key in ("sigma0_rtol", "correction_tol"):
-        if key in sec:
-            options[key] = number(sec[key], path, f"adjustment.{key}", positive=True)
-    if "method" in sec:
-        if sec["method"] not in ("gauss-newton", "levenberg-marquardt"):
-            raise InputError('expected "gauss-newton" or "levenberg-marquardt"', file=str(path),
-                             field="adjustment.method")
-        options["method"] = sec["method"]
-    return sigma0, options
+    return sigma0, adjustment_options(sec, path)
 
 
 def _read_distortion(doc: dict, path: Path) -> tuple[str, ...]:

@@ -76,3 +76,29 @@ def unit(factor: Any, name: Any, path: Path, where: str) -> float:
         return factor(name, where=where)
     except InputError as exc:
         raise InputError(exc.reason, file=str(path), field=where) from None
+
+
+def adjustment_options(sec: dict, path: Path) -> dict[str, Any]:
+    """The solver options of an ``[adjustment]`` section: ``scale``,
+    ``max_iterations``, ``sigma0_rtol``, ``correction_tol``, ``method`` (those
+    given), checked, as keyword arguments of the adjustment."""
+    options: dict[str, Any] = {}
+    if "scale" in sec:
+        if sec["scale"] not in ("a posteriori", "a priori"):
+            raise InputError('expected "a posteriori" or "a priori"', file=str(path), field="adjustment.scale")
+        options["scale"] = sec["scale"]
+    if "max_iterations" in sec:
+        mi = sec["max_iterations"]
+        if not isinstance(mi, int) or isinstance(mi, bool) or mi < 1:
+            raise InputError(f"expected a positive integer, got {mi!r}", file=str(path),
+                             field="adjustment.max_iterations")
+        options["max_iterations"] = mi
+    for key in ("sigma0_rtol", "correction_tol"):
+        if key in sec:
+            options[key] = number(sec[key], path, f"adjustment.{key}", positive=True)
+    if "method" in sec:
+        if sec["method"] not in ("gauss-newton", "levenberg-marquardt"):
+            raise InputError('expected "gauss-newton" or "levenberg-marquardt"', file=str(path),
+                             field="adjustment.method")
+        options["method"] = sec["method"]
+    return options
