@@ -93,7 +93,7 @@ from .manifest import number as _number
 from .manifest import adjustment_options, read_toml, sigmas
 from .manifest import section as _section
 from .manifest import unit as _unit
-from .units import angle_factor, length_factor
+from .units import DeclaredUnits, angle_factor, length_factor
 
 _TOP_KEYS = {"title", "units", "adjustment", "cameras", "photos", "points", "image_coordinates",
              "station_positions", "attitudes", "ranges", "check_points", "surface"}
@@ -103,7 +103,7 @@ _FIXED_ALIASES = {"X": "X_c", "Y": "Y_c", "Z": "Z_c", "ω": "omega", "φ": "phi"
 
 
 @dataclass
-class BundleProject:
+class BundleProject(DeclaredUnits):
     """A SAPGO-A project, read, checked and converted to SI units.
 
     Attributes
@@ -124,26 +124,6 @@ class BundleProject:
     block: BlockInput
     options: dict[str, Any] = field(default_factory=dict)
     files: dict[str, Path] = field(default_factory=dict)
-
-    @property
-    def image_factor(self) -> float:
-        return length_factor(self.units["image"])
-
-    @property
-    def image_sigma_factor(self) -> float:
-        return length_factor(self.units["image_sigma"])
-
-    @property
-    def ground_factor(self) -> float:
-        return length_factor(self.units["ground"])
-
-    @property
-    def angle_factor(self) -> float:
-        return angle_factor(self.units["angles"])
-
-    @property
-    def angle_sigma_factor(self) -> float:
-        return angle_factor(self.units["angle_sigma"])
 
 
 def _read_toml(path: Path) -> dict:

@@ -61,7 +61,7 @@ from ..geometry import arcsec_to_rad, format_dms, rad_to_arcsec
 from .manifest import adjustment_options, check_keys, number, read_toml, section, sigmas, unit
 from .report import csv_table, to_json, verdict_lines
 from .tables import Table, read_table
-from .units import ANGLE, angle_factor, length_factor
+from .units import ANGLE, DeclaredUnits, angle_factor, length_factor
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..calibrate import CalibrationResult, CalibrationSimulation, ParameterSpec
@@ -118,7 +118,7 @@ def format_dms_colon(angle_rad: float, decimals: int = 2) -> str:
 
 
 @dataclass
-class CalibrationProject:
+class CalibrationProject(DeclaredUnits):
     """A calibration project, read, checked and converted to SI units.
 
     Attributes
@@ -154,18 +154,6 @@ class CalibrationProject:
     sigma0: float
     options: dict[str, Any] = field(default_factory=dict)
     lines: list[int] = field(default_factory=list)
-
-    @property
-    def image_factor(self) -> float:
-        return length_factor(self.units["image"])
-
-    @property
-    def image_sigma_factor(self) -> float:
-        return length_factor(self.units["image_sigma"])
-
-    @property
-    def angle_sigma_factor(self) -> float:
-        return angle_factor(self.units["angle_sigma"])
 
 
 def _angle_unit(name: Any, path: Path, where: str, dms: bool) -> float | None:

@@ -28,7 +28,9 @@ def angle_factor(unit: str, *, where: str = "units") -> float:
 
 
 class DeclaredUnits:
-    """Mixin for project objects with a ``units`` dict (``model``, ``ground``)."""
+    """Mixin for project objects with a ``units`` dict: SI factors of the
+    declared units (``model``, ``ground``, ``image``, ``image_sigma``
+    lengths; ``angles``, ``angle_sigma``), for the keys a project declares."""
 
     units: dict[str, str]
 
@@ -41,3 +43,23 @@ class DeclaredUnits:
     def ground_factor(self) -> float:
         """Metres per ground unit."""
         return length_factor(self.units["ground"])
+
+    @property
+    def image_factor(self) -> float:
+        """Metres per image-coordinate unit."""
+        return length_factor(self.units["image"])
+
+    @property
+    def image_sigma_factor(self) -> float:
+        """Metres per unit of image-coordinate σ."""
+        return length_factor(self.units["image_sigma"])
+
+    @property
+    def angle_factor(self) -> float:
+        """Radians per angle unit."""
+        return angle_factor(self.units["angles"])
+
+    @property
+    def angle_sigma_factor(self) -> float:
+        """Radians per unit of angle σ."""
+        return angle_factor(self.units["angle_sigma"])
