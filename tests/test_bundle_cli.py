@@ -24,7 +24,7 @@ PROJECT = "project.toml"
 JSON_KEYS = {"sapgo_version", "command", "project", "title", "units", "scale", "status", "message", "converged",
              "sigma0_predefined", "sigma0_computed", "sigma0_test", "redundancy", "n_observations", "n_unknowns",
              "condition", "counts", "validity", "iterations", "image_residuals_rms", "cameras", "photos", "points",
-             "check_points", "surface_observations", "warnings"}
+             "check_points", "surface_observations", "outliers", "warnings"}
 
 
 def _truth() -> dict[str, np.ndarray]:
@@ -38,8 +38,8 @@ def test_example_end_to_end(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert printed == (out / "report.txt").read_text(encoding="utf-8")
     assert sorted(p.name for p in out.iterdir()) == [
-        "cameras.csv", "check_points.csv", "image_residuals.csv", "iterations.csv", "photos.csv", "points.csv",
-        "report.txt", "surface_residuals.csv"]
+        "cameras.csv", "check_points.csv", "image_residuals.csv", "iterations.csv", "outliers.csv", "photos.csv",
+        "points.csv", "report.txt", "surface_residuals.csv"]
     lines = printed.splitlines()
     assert lines[5].startswith("VALIDITY: σ reliable by Wong's test")
     order = [next(i for i, l in enumerate(lines) if l.startswith(h)) for h in
@@ -48,6 +48,11 @@ def test_example_end_to_end(tmp_path, capsys):
 
     doc = json.loads(js.read_text())
     assert set(doc) == JSON_KEYS
+    # Data snooping on every observation (τ: σ0 estimated): none flagged in the example.
+    assert lines[7].startswith("OUTLIERS: τ test") and doc["outliers"]["flagged"] == 0
+    assert doc["outliers"]["testable"] + 96 == doc["n_observations"]
+    rows = list(csv.DictReader((out / "outliers.csv").open()))
+    assert len(rows) == doc["n_observations"] and rows[0]["flagged"] == ""
     assert doc["command"] == "adjust" and doc["converged"] is True and doc["validity"]["reliable"] is True
     assert doc["units"] == {"image": "mm", "image_sigma": "um", "ground": "m", "angles": "deg",
                             "angle_sigma": "arcsec"}
@@ -514,3 +519,26 @@ def test_station_cross_covariance_bad_input(tmp_path, capsys, rows, line, fld, s
     if line is not None:
         assert f"cross.csv:{line}" in err and f"field '{fld}'" in err, err
     assert not out.exists()
+
+
+def test_a_blunder_is_flagged_and_named(tmp_path, capsys):
+    """60 µm added to one image x coordinate (σ 5 µm): the τ test flags it as
+    the worst observation, and the report and outliers.csv name it."""
+    def blunder(text: str) -> str:
+        lines = text.splitlines()
+        head = next(i for i, l in enumerate(lines) if l.startswith("photo"))
+        cols = lines[head].split(",")
+        row = lines[head + 10].split(",")
+        row[cols.index("x")] = f"{float(row[cols.index('x')]) + 0.060:.6f}"
+        lines[head + 10] = ",".join(row)
+        return "\n".join(lines) + "\n"
+    project = build(tmp_path, Case({I: blunder}))
+    lines = (project.parent / I).read_text().splitlines()
+    head = next(i for i, l in enumerate(lines) if l.startswith("photo"))
+    photo, point = lines[head + 10].split(",")[:2]
+    out = tmp_path / "out"
+    assert main(["adjust", str(project), "--out", str(out), "--quiet"]) == 0
+    report = (out / "report.txt").read_text()
+    assert f"at image coordinates {photo}/{point}.x" in report and "none of" not in report.split("\n")[7]
+    first = next(csv.DictReader((out / "outliers.csv").open()))
+    assert (first["id"], first["component"], first["flagged"]) == (f"{photo}/{point}", "x", "yes")

@@ -130,3 +130,7 @@ def variance_factor_test(sigma0: float, sigma0_apriori: float, redundancy: int,
         verdict = (f"computed σ0 is significantly larger than predefined (m0/σ0 = {ratio:.3f} > {high:.3f}, "
                    f"r = {redundancy}): the stated σ are too optimistic, or there are blunders or a wrong model")
     return VarianceFactorTest(float(t), int(redundancy), p, low, high, bool(ok), verdict)
+
+
+# Outlier tests live with the engine (they need its covariance providers).
+from .lsq._outliers import OutlierTest, normal_test_value, outlier_test, tau_test_value  # noqa: E402,F401

@@ -135,6 +135,12 @@ def bundle_summary(project: BundleProject, result: BundleResult) -> dict[str, An
     flagged = lsq.validity(result.scale)
     vt = variance_factor_test(lsq.sigma0, lsq.sigma0_apriori, lsq.redundancy)
     all_v = res.reshape(-1, 2) / fs
+    ot = lsq.outlier_test(scale=result.scale)
+    outliers = {**ot.as_dict(), "summary": ot.summary(),
+                "table": ot.table(limit=20, only_flagged=True) if ot.count else "",
+                "worst": [{"group": str(ot.group[i]), "id": str(ot.id[i]), "component": str(ot.component[i]),
+                           "statistic": float(ot.statistic[i]), "redundancy_number": float(ot.redundancy_number[i]),
+                           "flagged": bool(ot.flagged[i])} for i in ot.order()[:10] if ot.testable[i]]}
     return {
         "sapgo_version": __version__, "command": "adjust", "project": str(project.path), "title": project.title,
         "units": dict(project.units), "scale": result.scale,
@@ -153,7 +159,7 @@ def bundle_summary(project: BundleProject, result: BundleResult) -> dict[str, An
         "image_residuals_rms": {"x": float(np.sqrt(np.mean(all_v[:, 0] ** 2))) if len(all_v) else None,
                                 "y": float(np.sqrt(np.mean(all_v[:, 1] ** 2))) if len(all_v) else None},
         "cameras": cameras, "photos": photos, "points": points, "check_points": checks,
-        "surface_observations": surface, "warnings": list(result.notes),
+        "surface_observations": surface, "outliers": outliers, "warnings": list(result.notes),
     }
 
 
@@ -173,6 +179,9 @@ def bundle_text_report(summary: dict[str, Any], corrections: bool = False) -> st
     w(f"units: image {iu} (σ {su}), ground {gu}; angles in DMS, their σ in arc-seconds; standard errors "
       f"{summary['scale']} ({'scaled by the computed σ0' if summary['scale'] == 'a posteriori' else 'from the stated σ alone'})\n\n")
     w(verdict_lines(summary))
+    w(summary["outliers"]["summary"] + "\n")
+    if summary["outliers"]["table"]:
+        w(summary["outliers"]["table"] + "\n")
 
     c = summary["counts"]
     w("\nBLOCK\n")
@@ -307,4 +316,18 @@ def bundle_csv_tables(summary: dict[str, Any], result: BundleResult, project: Bu
         "surface_residuals.csv": _csv(summary["surface_observations"],
                                       ["kind", "points", "value", "unit", "sigma", "residual", "residual_unit",
                                        "normalized"]),
+        "outliers.csv": _outliers_csv(result),
     }
+
+
+def _outliers_csv(result: BundleResult) -> str:
+    """Every observation's redundancy number and standardized residual (w a
+    priori, τ a posteriori), worst first."""
+    ot = result.lsq.outlier_test(scale=result.scale)
+    name = "tau" if ot.scale == "a posteriori" else "w"
+    rows = [{"group": str(ot.group[i]), "id": str(ot.id[i]), "component": str(ot.component[i]),
+             "redundancy_number": float(ot.redundancy_number[i]),
+             name: float(ot.statistic[i]) if ot.testable[i] else None,
+             "flagged": "yes" if ot.flagged[i] else ("" if ot.testable[i] else "not testable")}
+            for i in ot.order()]
+    return _csv(rows, ["group", "id", "component", "redundancy_number", name, "flagged"])

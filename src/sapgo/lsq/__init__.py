@@ -3,15 +3,17 @@
 Knows nothing of cameras or files: a :class:`Problem` holds parameter sets and
 observation groups; :func:`solve` adjusts it and returns a
 :class:`LeastSquaresResult` with the iteration history, σ0, σ0²N⁻¹ under both
-scalings and Wong's validity test.
+scalings and Wong's validity test; :func:`outlier_test` gives redundancy
+numbers, standardized residuals and data snooping for every observation.
 """
 
 from ._derivatives import check_group_jacobian, complex_step_jacobian, numerical_jacobian
 from ._problem import Model, ObservationGroup, ParameterSet, Problem, whitener
+from ._outliers import OutlierTest, outlier_test
 from ._solver import SCALES, Iteration, LeastSquaresResult, Scale, solve
 
 __all__ = [
-    "Iteration", "LeastSquaresResult", "Model", "ObservationGroup", "ParameterSet", "Problem",
+    "Iteration", "LeastSquaresResult", "Model", "ObservationGroup", "OutlierTest", "ParameterSet", "Problem",
     "SCALES", "Scale", "check_group_jacobian", "complex_step_jacobian", "numerical_jacobian",
-    "solve", "whitener",
+    "outlier_test", "solve", "whitener",
 ]

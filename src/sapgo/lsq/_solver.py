@@ -176,6 +176,11 @@ class LeastSquaresResult:
         C[np.ix_(free, free)] = self._factor(scale) * self.cov.sub(cols[free])
         return C
 
+    def outlier_test(self, **kw):
+        """Redundancy numbers, standardized residuals, data snooping; see :func:`sapgo.lsq.outlier_test`."""
+        from ._outliers import outlier_test
+        return outlier_test(self, **kw)
+
     def block_covariances(self, set_name: str, scale: Scale = "a posteriori") -> np.ndarray:
         """Covariance of every block of a set, shape (n_blocks, size, size)."""
         return self._factor(scale) * self.cov.blocks(self.problem.unknown_index()[set_name])
