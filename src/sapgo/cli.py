@@ -14,6 +14,8 @@ Every command has a Python twin:
                             :func:`sapgo.simulate.control_effectiveness`
 ``sapgo calibrate``         :func:`sapgo.io.calibration_project.run_calibration_project`;
                             ``--simulate``: :func:`sapgo.calibrate.simulate_calibration`
+``sapgo aicon``             :func:`sapgo.io.aicon.read_block`, :func:`~sapgo.io.aicon.build_problem`,
+                            :func:`~sapgo.io.aicon.adjust_block`
 ==========================  ===================================================
 
 Errors in the input print one line naming file, line and field, and exit
@@ -263,6 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .io.calibration_project import add_parser as add_calibrate_parser
     add_calibrate_parser(sub)
+    from .io.aicon import add_parser as add_aicon_parser
+    add_aicon_parser(sub)
     return p
 
 

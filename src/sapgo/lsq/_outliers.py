@@ -53,9 +53,14 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from scipy import stats
 
 from ._linear import DenseCovariance, SchurCovariance
+
+
+def _stats():
+    # scipy.stats takes about a second to import: only when a test value is needed.
+    from scipy import stats
+    return stats
 
 if TYPE_CHECKING:  # pragma: no cover
     from ._problem import ObservationGroup, Problem
@@ -72,7 +77,7 @@ MIN_REDUNDANCY = 1e-3
 
 def normal_test_value(alpha: float) -> float:
     """Two-sided critical value of |w| (standard normal): 3.29 for α = 0.001."""
-    return float(stats.norm.isf(alpha / 2))
+    return float(_stats().norm.isf(alpha / 2))
 
 
 def tau_test_value(alpha: float, redundancy: int) -> float:
@@ -81,19 +86,19 @@ def tau_test_value(alpha: float, redundancy: int) -> float:
     r = int(redundancy)
     if r < 2:
         return float("nan")
-    t = float(stats.t.isf(alpha / 2, r - 1))
+    t = float(_stats().t.isf(alpha / 2, r - 1))
     return float(t * np.sqrt(r) / np.sqrt(r - 1 + t * t))
 
 
 def _alpha_of_normal(c: float) -> float:
-    return float(2 * stats.norm.sf(c))
+    return float(2 * _stats().norm.sf(c))
 
 
 def _alpha_of_tau(c: float, r: int) -> float:
     if r < 2 or not c < np.sqrt(r):
         return float("nan") if r < 2 else 0.0
     t = c * np.sqrt(r - 1) / np.sqrt(r - c * c)
-    return float(2 * stats.t.sf(t, r - 1))
+    return float(2 * _stats().t.sf(t, r - 1))
 
 
 def _member_critical(alpha: float, dof: np.ndarray, scale: str, r: int) -> np.ndarray:
@@ -101,9 +106,9 @@ def _member_critical(alpha: float, dof: np.ndarray, scale: str, r: int) -> np.nd
     out = np.full(dof.shape, np.nan)
     for d in np.unique(dof[dof > 0]):
         if scale == "a priori":
-            out[dof == d] = stats.chi2.isf(alpha, d)
+            out[dof == d] = _stats().chi2.isf(alpha, d)
         elif r > d:
-            out[dof == d] = r * stats.beta.isf(alpha, d / 2, (r - d) / 2)
+            out[dof == d] = r * _stats().beta.isf(alpha, d / 2, (r - d) / 2)
     return out
 
 

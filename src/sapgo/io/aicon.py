@@ -1,0 +1,624 @@
+"""AICON 3D Studio exports: readers, the bundle problem and the reference report.
+
+An AICON block is a set of flat files sharing one prefix (``example.ior``,
+``.eor``, ``.obc``, ``.phc``, ``.scale``); the column meanings are those of
+AICON's export, as documented by the JAICOV readers of
+applied-geodesy/bundle-adjustment:
+
+``.ior`` (5 lines per camera)
+    1. camera id, internal flag, ck (negative principal distance), xh, yh, A1, A2, R0
+    2. A3
+    3. B1, B2
+    4. C1, C2
+    5. sensor width, height [mm], pixels in x, y
+``.eor``
+    image id, camera id, X0, Y0, Z0, ω, φ, κ [rad], rotation order (0 = the
+    ω-φ-κ "CAP" rotation, the only one supported), active (0 = no), orientation
+    status (1 = not oriented, 2 = pre-oriented, 3 = from a bundle adjustment)
+``.obc``
+    point id, X, Y, Z, σX, σY, σZ, number of rays, active (0 = no),
+    new-point flag, datum flag
+``.phc``
+    image id, point id, x, y [mm], four further numbers (in this export: two
+    numbers not used here, then the residuals vx, vy of AICON's adjustment),
+    measurement method, active (0 = no), internal flag
+``.scale``
+    id, "name", point A, point B, length, σ, active
+
+Malformed lines raise :class:`sapgo.errors.InputError` naming the file, line
+and field. Everything is in millimetres as written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import html
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..errors import InputError
+from ..lsq import LeastSquaresResult, Problem, solve
+from ..observations.aicon_camera import CAMERA_COMPONENTS, STATION_COMPONENTS, aicon_image_group
+from ..observations.slope_distance import slope_distance_group
+
+#: The camera parameters AICON adjusted in the JAICOV example (A3, C1, C2 fixed).
+DEFAULT_FREE = ("ck", "xh", "yh", "A1", "A2", "B1", "B2")
+
+
+# -- records -------------------------------------------------------------------------------
+
+@dataclass
+class AiconCamera:
+    id: str
+    values: dict[str, float]            # CAMERA_COMPONENTS → value (R0 included)
+    sensor: tuple[float, float, int, int] | None = None
+
+    def vector(self) -> np.ndarray:
+        return np.array([self.values[c] for c in CAMERA_COMPONENTS])
+
+
+@dataclass
+class AiconImage:
+    id: str
+    camera: str
+    eo: np.ndarray                      # X0, Y0, Z0, ω, φ, κ
+    rotation_order: int
+    active: bool
+    status: int
+
+
+@dataclass
+class AiconPoint:
+    id: str
+    xyz: np.ndarray
+    sigma: np.ndarray
+    rays: int
+    active: bool
+    new: int
+    datum: int
+
+
+@dataclass
+class AiconImageCoordinates:
+    image: list[str]
+    point: list[str]
+    xy: np.ndarray                      # (n, 2)
+    extra: np.ndarray                   # (n, 4)
+    active: np.ndarray                  # (n,) bool
+    lines: np.ndarray                   # (n,) line numbers
+
+
+@dataclass
+class AiconScaleBar:
+    id: str
+    name: str
+    a: str
+    b: str
+    length: float
+    sigma: float
+    active: bool
+
+
+@dataclass
+class AiconBlock:
+    cameras: dict[str, AiconCamera]
+    images: dict[str, AiconImage]
+    points: dict[str, AiconPoint]
+    coordinates: AiconImageCoordinates
+    scale_bars: list[AiconScaleBar]
+    prefix: Path
+
+
+# -- low-level parsing ----------------------------------------------------------------------
+
+def _lines(path: Path) -> list[tuple[int, list[str]]]:
+    try:
+        text = Path(path).read_text(encoding="latin-1")
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
+    out = []
+    for no, line in enumerate(text.splitlines(), start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        out.append((no, s.split()))
+    return out
+
+
+def _num(tok: list[str], i: int, name: str, path: Path, line: int, kind=float):
+    if i >= len(tok):
+        raise InputError(f"missing value (line has {len(tok)} fields, expected at least {i + 1})",
+                         file=str(path), line=line, field=name)
+    try:
+        v = kind(tok[i]) if kind is float else int(tok[i])
+    except ValueError:
+        raise InputError(f"expected {'a number' if kind is float else 'an integer'}, got {tok[i]!r}",
+                         file=str(path), line=line, field=name) from None
+    if kind is float and not np.isfinite(v):
+        raise InputError(f"value is not finite: {tok[i]!r}", file=str(path), line=line, field=name)
+    return v
+
+
+def read_ior(path: str | Path) -> dict[str, AiconCamera]:
+    """Cameras of an ``.ior`` file (five lines per camera)."""
+    path = Path(path)
+    lines = _lines(path)
+    if not lines or len(lines) % 5:
+        raise InputError(f"expected 5 lines per camera, found {len(lines)} lines", file=str(path),
+                         line=lines[-1][0] if lines else None)
+    cams: dict[str, AiconCamera] = {}
+    for k in range(0, len(lines), 5):
+        (l1, t1), (l2, t2), (l3, t3), (l4, t4), (l5, t5) = lines[k:k + 5]
+        cid = t1[0]
+        v = {"ck": _num(t1, 2, "ck", path, l1), "xh": _num(t1, 3, "xh", path, l1),
+             "yh": _num(t1, 4, "yh", path, l1), "A1": _num(t1, 5, "A1", path, l1),
+             "A2": _num(t1, 6, "A2", path, l1), "R0": _num(t1, 7, "R0", path, l1),
+             "A3": _num(t2, 0, "A3", path, l2),
+             "B1": _num(t3, 0, "B1", path, l3), "B2": _num(t3, 1, "B2", path, l3),
+             "C1": _num(t4, 0, "C1", path, l4), "C2": _num(t4, 1, "C2", path, l4)}
+        if v["ck"] == 0:
+            raise InputError("principal distance ck must not be zero", file=str(path), line=l1, field="ck")
+        sensor = (_num(t5, 0, "sensor width", path, l5), _num(t5, 1, "sensor height", path, l5),
+                  _num(t5, 2, "pixels x", path, l5, int), _num(t5, 3, "pixels y", path, l5, int))
+        if cid in cams:
+            raise InputError(f"camera {cid} defined twice", file=str(path), line=l1, field="camera id")
+        cams[cid] = AiconCamera(cid, v, sensor)
+    return cams
+
+
+def read_eor(path: str | Path) -> dict[str, AiconImage]:
+    """Exterior orientations of an ``.eor`` file."""
+    path = Path(path)
+    out: dict[str, AiconImage] = {}
+    names = ("X0", "Y0", "Z0", "omega", "phi", "kappa")
+    for no, t in _lines(path):
+        eo = np.array([_num(t, 2 + j, names[j], path, no) for j in range(6)])
+        order = _num(t, 8, "rotation order", path, no, int)
+        active = _num(t, 9, "active", path, no, int) != 0
+        status = _num(t, 10, "status", path, no, int)
+        if order != 0 and active:
+            raise InputError(f"rotation order {order} is not supported (only 0, the ω-φ-κ rotation)",
+                             file=str(path), line=no, field="rotation order")
+        if t[0] in out:
+            raise InputError(f"image {t[0]} defined twice", file=str(path), line=no, field="image id")
+        out[t[0]] = AiconImage(t[0], t[1], eo, order, active, status)
+    return out
+
+
+def read_obc(path: str | Path) -> dict[str, AiconPoint]:
+    """Object points of an ``.obc`` file."""
+    path = Path(path)
+    out: dict[str, AiconPoint] = {}
+    for no, t in _lines(path):
+        xyz = np.array([_num(t, 1 + j, "XYZ"[j], path, no) for j in range(3)])
+        sig = np.array([_num(t, 4 + j, "s" + "XYZ"[j], path, no) for j in range(3)])
+        rays = _num(t, 7, "rays", path, no, int)
+        active = _num(t, 8, "active", path, no, int) != 0
+        new = _num(t, 9, "new point", path, no, int)
+        datum = _num(t, 10, "datum", path, no, int)
+        if t[0] in out:
+            raise InputError(f"point {t[0]} defined twice", file=str(path), line=no, field="point id")
+        out[t[0]] = AiconPoint(t[0], xyz, sig, rays, active, new, datum)
+    return out
+
+
+def read_phc(path: str | Path) -> AiconImageCoordinates:
+    """Image coordinates of a ``.phc`` file."""
+    path = Path(path)
+    img, pt, xy, extra, act, lines = [], [], [], [], [], []
+    for no, t in _lines(path):
+        xy.append((_num(t, 2, "x", path, no), _num(t, 3, "y", path, no)))
+        extra.append([_num(t, 4 + j, f"column {5 + j}", path, no) for j in range(4)])
+        act.append(_num(t, 9, "active", path, no, int) != 0)
+        img.append(t[0])
+        pt.append(t[1])
+        lines.append(no)
+    return AiconImageCoordinates(img, pt, np.array(xy, float).reshape(-1, 2),
+                                 np.array(extra, float).reshape(-1, 4), np.array(act, bool),
+                                 np.array(lines, int))
+
+
+def read_scale(path: str | Path) -> list[AiconScaleBar]:
+    """Scale bars of a ``.scale`` file (the name is double-quoted)."""
+    path = Path(path)
+    out = []
+    for no, _ in _lines(path):
+        raw = path.read_text(encoding="latin-1").splitlines()[no - 1]
+        m = re.match(r'\s*(\S+)\s+"([^"]*)"\s+(.*)$', raw)
+        if not m:
+            raise InputError('expected: id "name" pointA pointB length sigma active', file=str(path),
+                             line=no, field="name")
+        rest = m.group(3).split()
+        length = _num(rest, 2, "length", path, no)
+        sigma = _num(rest, 3, "sigma", path, no)
+        active = _num(rest, 4, "active", path, no, int) != 0 if len(rest) > 4 else True
+        if len(rest) < 2:
+            raise InputError("missing point ids", file=str(path), line=no, field="point A")
+        if not sigma > 0:
+            raise InputError(f"sigma must be positive, got {sigma}", file=str(path), line=no, field="sigma")
+        out.append(AiconScaleBar(m.group(1), m.group(2), rest[0], rest[1], length, sigma, active))
+    return out
+
+
+def resolve_prefix(prefix_or_dir: str | Path) -> Path:
+    """``dir`` (holding exactly one ``*.ior``) or ``dir/name`` → the prefix ``dir/name``."""
+    p = Path(prefix_or_dir)
+    if p.is_dir():
+        iors = sorted(p.glob("*.ior"))
+        if len(iors) != 1:
+            raise InputError(f"expected exactly one .ior file in the directory, found {len(iors)}", file=str(p))
+        return iors[0].with_suffix("")
+    if p.suffix in (".ior", ".eor", ".obc", ".phc", ".scale", ".htm"):
+        p = p.with_suffix("")
+    return p
+
+
+def read_block(prefix_or_dir: str | Path) -> AiconBlock:
+    """All files of an AICON block (``.scale`` optional)."""
+    pre = resolve_prefix(prefix_or_dir)
+    ext = lambda e: pre.with_name(pre.name + e)  # noqa: E731
+    scale = read_scale(ext(".scale")) if ext(".scale").exists() else []
+    return AiconBlock(read_ior(ext(".ior")), read_eor(ext(".eor")), read_obc(ext(".obc")),
+                      read_phc(ext(".phc")), scale, pre)
+
+
+# -- the problem ------------------------------------------------------------------------------
+
+@dataclass
+class AiconProblem:
+    problem: Problem
+    camera_ids: list[str]
+    image_ids: list[str]
+    point_ids: list[str]
+    free_camera: tuple[str, ...]
+    n_image_points: int
+    scale_bars: list[AiconScaleBar]
+    skipped: dict[str, int] = field(default_factory=dict)
+
+
+def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Sequence[str] = DEFAULT_FREE,
+                  sigma0: float | None = None, stations: dict[str, np.ndarray] | None = None,
+                  points: dict[str, np.ndarray] | None = None,
+                  cameras: dict[str, np.ndarray] | None = None) -> AiconProblem:
+    """The self-calibrating free-network bundle adjustment of an AICON block.
+
+    Unknowns: the camera parameters named in ``free`` (the others, and R0,
+    held), the exterior orientation of every active oriented image, and every
+    active object point observed by an active image coordinate. Observations:
+    the active image coordinates of those (σ = ``sigma_image`` [mm] in x and y,
+    the a priori value of AICON's report; the ``.phc`` columns 5–8 are not
+    σ) and the active scale bars (slope distances, their σ). Datum: inner
+    constraints (translation and rotation, 6 conditions) over all object
+    points; the scale comes from the scale bars.
+
+    ``stations``, ``points``, ``cameras`` override the starting values (by id);
+    by default those of the files.
+    """
+    bad = [f for f in free if f not in CAMERA_COMPONENTS or f == "R0"]
+    if bad:
+        raise InputError(f"unknown or non-adjustable camera parameter(s) {bad}; choose from "
+                         f"{CAMERA_COMPONENTS[:-1]}")
+    images = {k: v for k, v in block.images.items() if v.active and v.status != 1}
+    pts = {k: v for k, v in block.points.items() if v.active}
+    c = block.coordinates
+    keep = np.array([a and i in images and p in pts and images[i].camera in block.cameras
+                     for a, i, p in zip(c.active, c.image, c.point)], bool)
+    skipped = {"inactive image coordinates": int((~c.active).sum()),
+               "image coordinates of unknown or inactive points/images": int((c.active & ~keep).sum())}
+    used_pts = sorted({p for p, k in zip(c.point, keep) if k}, key=lambda s: (len(s), s))
+    used_img = [i for i in images if any(k and ii == i for ii, k in zip(c.image, keep))]
+    used_cam = [cid for cid in block.cameras if any(images[i].camera == cid for i in used_img)]
+    ci = {k: j for j, k in enumerate(used_cam)}
+    ii = {k: j for j, k in enumerate(used_img)}
+    pi = {k: j for j, k in enumerate(used_pts)}
+
+    prob = Problem(sigma0=sigma_image if sigma0 is None else sigma0)
+    cam_vals = np.array([(cameras or {}).get(k, block.cameras[k].vector()) for k in used_cam], float)
+    fixed = np.array([[comp not in free for comp in CAMERA_COMPONENTS]] * len(used_cam), bool)
+    prob.add_parameters("cameras", cam_vals, ids=used_cam, components=CAMERA_COMPONENTS, fixed=fixed)
+    prob.add_parameters("stations", np.array([(stations or {}).get(k, images[k].eo) for k in used_img], float),
+                        ids=used_img, components=STATION_COMPONENTS)
+    prob.add_parameters("points", np.array([(points or {}).get(k, pts[k].xyz) for k in used_pts], float),
+                        ids=used_pts, components=("X", "Y", "Z"))
+    sel = np.flatnonzero(keep)
+    n = sel.size
+    img = [c.image[j] for j in sel]
+    pnt = [c.point[j] for j in sel]
+    cov = np.broadcast_to(np.eye(2) * sigma_image ** 2, (n, 2, 2)).copy()
+    prob.add_observations(aicon_image_group(
+        [ii[i] for i in img], [pi[p] for p in pnt], [ci[images[i].camera] for i in img], c.xy[sel], cov,
+        ids=[f"{i}/{p}" for i, p in zip(img, pnt)]))
+    bars = [b for b in block.scale_bars if b.active and b.a in pi and b.b in pi]
+    if bars:
+        prob.add_observations(slope_distance_group(
+            [pi[b.a] for b in bars], [pi[b.b] for b in bars], [b.length for b in bars],
+            np.array([b.sigma for b in bars]), name="scale bars",
+            ids=[f"{b.a}-{b.b}" for b in bars]))
+    prob.set_inner_constraints("points", translation=True, rotation=True, scale=not bars)
+    return AiconProblem(prob, used_cam, used_img, used_pts, tuple(f for f in CAMERA_COMPONENTS if f in free),
+                        n, bars, skipped)
+
+
+def perturbed_start(block: AiconBlock, *, position: float = 5.0, angle: float = 2e-3, point: float = 2.0,
+                    seed: int = 1) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Starting values away from the export's adjusted ones: uniform noise of
+    ±``position`` [mm] on X0, Y0, Z0, ±``angle`` [rad] on ω, φ, κ and
+    ±``point`` [mm] on X, Y, Z."""
+    rng = np.random.default_rng(seed)
+    st = {k: v.eo + np.r_[rng.uniform(-position, position, 3), rng.uniform(-angle, angle, 3)]
+          for k, v in block.images.items()}
+    pt = {k: v.xyz + rng.uniform(-point, point, 3) for k, v in block.points.items()}
+    return st, pt
+
+
+# -- the reference report (AICON "Protokoll Bündelblockausgleichung", HTML) --------------------
+
+@dataclass
+class AiconReport:
+    s0: float
+    s0_apriori: float
+    n_observations: int
+    n_unknowns: int
+    n_conditions: int
+    redundancy: int
+    outliers: int | None
+    ior: dict[str, tuple[float, float | None]]          # name → (value, σ or None if fixed)
+    correlation: dict[tuple[str, str], float]
+    eor: dict[str, tuple[np.ndarray, np.ndarray]]        # image → (X0..κ, σ of them)
+    points: dict[str, tuple[np.ndarray, np.ndarray]]     # point → (XYZ, σXYZ)
+
+
+def _html_text(path: Path) -> list[str]:
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
+    for enc in ("utf-8", "latin-1"):
+        try:
+            text = raw.decode(enc)
+            break
+        except UnicodeDecodeError:
+            continue
+    text = re.sub(r"<[^>]*>", " ", text)
+    text = html.unescape(text)
+    return [ln for ln in (s.rstrip() for s in text.splitlines()) if ln.strip()]
+
+
+_FLOAT = r"[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?"
+
+
+def read_report(path: str | Path) -> AiconReport:
+    """The numbers of an AICON bundle report (``.htm``) needed to compare with:
+    σ0, counts, interior orientation ± σ and correlations, exterior
+    orientations ± σ, object points ± σ."""
+    path = Path(path)
+    lines = _html_text(path)
+
+    def find(pattern: str, kind=float):
+        for ln in lines:
+            m = re.search(pattern, ln)
+            if m:
+                return kind(m.group(1))
+        raise InputError(f"report lacks {pattern!r}", file=str(path))
+
+    s0 = find(r"^\s*S0:\s*(" + _FLOAT + ")")
+    s0a = find(r"S0 apriori:\s*(" + _FLOAT + ")")
+    n = find(r"Anzahl der Beobachtungen\s*:\s*(\d+)", int)
+    u = find(r"Anzahl der Unbekannten\s*:\s*(\d+)", int)
+    b = find(r"Anzahl der Bedingungen\s*:\s*(\d+)", int)
+    red = find(r"Gesamtredundanz\s*:\s*(\d+)", int)
+    outliers = 0 if any("Keine Ausrei" in ln for ln in lines) else None
+
+    def section(title: str) -> int:
+        for k, ln in enumerate(lines):
+            if "***" in ln and title in ln:
+                return k
+        raise InputError(f"report lacks the section {title!r}", file=str(path))
+
+    k = section("Innere Orientierungen")
+    ior: dict[str, tuple[float, float | None]] = {}
+    corr: dict[tuple[str, str], float] = {}
+    j = k + 1
+    while j < len(lines) and "***" not in lines[j]:
+        m = re.match(r"^\s*(Ck|Xh|Yh|A[123]|B[12]|C[12])\s*:\s*(" + _FLOAT + r")\s+(\S+)", lines[j])
+        if m:
+            sig = None if m.group(3) == "fest" else float(m.group(3))
+            ior[m.group(1)] = (float(m.group(2)), sig)
+        if lines[j].strip().startswith("Korrelation"):
+            rows = []
+            j += 1
+            while j < len(lines) and re.match(r"^\s*[A-Z][a-z0-9]\s+" + _FLOAT, lines[j]):
+                t = lines[j].split()
+                rows.append((t[0], [float(x) for x in t[1:]]))
+                j += 1
+            for a, vals in rows:
+                for bi, val in enumerate(vals):
+                    corr[(a, rows[bi][0])] = corr[(rows[bi][0], a)] = val
+            continue
+        j += 1
+
+    k = section("Äussere Orientierungen") if any("Äussere" in ln for ln in lines) else section("ussere Orient")
+    eor: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    j = k + 1
+    head = re.compile(r"^\s*(\S+)\s+(\S+)\s+(" + _FLOAT + r")\s+(" + _FLOAT + r")\s+(" + _FLOAT + r")\s+("
+                      + _FLOAT + r")\s+(" + _FLOAT + r")\s+(" + _FLOAT + r")\s+(\d+)\s*$")
+    while j < len(lines) and "***" not in lines[j]:
+        m = head.match(lines[j])
+        if m and j + 1 < len(lines):
+            t = lines[j + 1].split()
+            # "air rad  ω φ κ  sω sφ sκ  rms vx rms vy"
+            nums = [float(x) for x in t if re.fullmatch(_FLOAT, x)]
+            if len(nums) >= 6:
+                vals = np.r_[[float(m.group(g)) for g in (3, 4, 5)], nums[:3]]
+                sig = np.r_[[float(m.group(g)) for g in (6, 7, 8)], nums[3:6]]
+                eor[m.group(1)] = (vals, sig)
+                j += 2
+                continue
+        j += 1
+
+    k = section("Objektpunkte")
+    pts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    row = re.compile(r"^\s*(\S+)" + (r"\s+(" + _FLOAT + ")") * 6 + r"\s+(\d+)\s+(\d+)\s*$")
+    j = k + 1
+    while j < len(lines) and "***" not in lines[j]:
+        m = row.match(lines[j])
+        if m:
+            v = [float(m.group(g)) for g in range(2, 8)]
+            pts[m.group(1)] = (np.array(v[:3]), np.array(v[3:]))
+        j += 1
+    if not ior or not eor or not pts:
+        raise InputError("report: could not parse the interior/exterior orientation or object point tables",
+                         file=str(path))
+    return AiconReport(s0, s0a, n, u, b, red, outliers, ior, corr, eor, pts)
+
+
+# -- running and reporting -----------------------------------------------------------------
+
+#: AICON's report names of the camera parameters.
+REPORT_NAMES = {"ck": "Ck", "xh": "Xh", "yh": "Yh", "A1": "A1", "A2": "A2", "A3": "A3",
+                "B1": "B1", "B2": "B2", "C1": "C1", "C2": "C2"}
+
+
+def adjust_block(ap: AiconProblem, **solve_kw: Any) -> tuple[LeastSquaresResult, float]:
+    """Solve; returns the result and the wall time [s]."""
+    t0 = time.perf_counter()
+    kw = {"max_iterations": 30, "sigma0_rtol": 1e-4, "correction_tol": 1e-3}
+    kw.update(solve_kw)
+    res = solve(ap.problem, **kw)
+    return res, time.perf_counter() - t0
+
+
+def aicon_summary(block: AiconBlock, ap: AiconProblem, res: LeastSquaresResult, seconds: float,
+                  test_value: float | None = None) -> dict[str, Any]:
+    """Everything the report and the JSON show. The outlier test is Pope's τ
+    (σ0 estimated) of every observation against ``test_value``, by default
+    AICON's own convention: α = 0.05 for the whole block, i.e. 0.05/n per
+    observation (4.706 for this block's 19 945 observations)."""
+    ot = (res.outlier_test(scale="a posteriori", test_value=test_value) if test_value is not None
+          else res.outlier_test(scale="a posteriori", family_alpha=0.05))
+    cams = []
+    for ci, cid in enumerate(ap.camera_ids):
+        full = res.covariance_of([("cameras", ci)])      # all components; fixed ones zero
+        free_idx = [CAMERA_COMPONENTS.index(c) for c in ap.free_camera]
+        cov = full[np.ix_(free_idx, free_idx)]
+        sd = np.sqrt(np.diag(cov))
+        corr = cov / np.outer(sd, sd)
+        vals = res.values["cameras"][ci]
+        cams.append({"id": cid, "R0": float(vals[-1]),
+                     "parameters": {c: {"value": float(vals[j]),
+                                        "sigma": float(sd[ap.free_camera.index(c)]) if c in ap.free_camera else None}
+                                    for j, c in enumerate(CAMERA_COMPONENTS[:-1])},
+                     "free": list(ap.free_camera), "correlation": corr.round(6).tolist()})
+    sst = res.std("stations")
+    spt = res.std("points")
+    v = res.residuals["image coordinates"]
+    summary = {
+        "block": str(block.prefix), "status": res.status, "message": res.message,
+        "iterations": res.iterations, "seconds": round(seconds, 3),
+        "n_observations": res.n_observations, "n_unknowns": res.n_unknowns,
+        "n_conditions": ap.problem.n_constraints(), "redundancy": res.redundancy,
+        "n_image_points": ap.n_image_points, "skipped": ap.skipped,
+        "sigma0_apriori": res.sigma0_apriori, "sigma0": res.sigma0,
+        "rms_vx": float(np.sqrt(np.mean(v[:, 0] ** 2))), "rms_vy": float(np.sqrt(np.mean(v[:, 1] ** 2))),
+        "max_abs_v": float(np.abs(v).max()),
+        "validity": res.validity_summary(),
+        "cameras": cams,
+        "images": [{"id": k, "values": res.values["stations"][j].tolist(), "sigma": sst[j].tolist()}
+                   for j, k in enumerate(ap.image_ids)],
+        "points": [{"id": k, "values": res.values["points"][j].tolist(), "sigma": spt[j].tolist()}
+                   for j, k in enumerate(ap.point_ids)],
+        "scale_bars": [{"a": b.a, "b": b.b, "length": b.length, "sigma": b.sigma,
+                        "residual": float(res.residuals["scale bars"][j, 0])}
+                       for j, b in enumerate(ap.scale_bars)],
+        "outliers": {**ot.as_dict(), "summary": ot.summary(),
+                     "table": ot.table(limit=20, only_flagged=True) if ot.count else ""},
+        "warnings": list(res.warnings),
+    }
+    return summary
+
+
+def aicon_text_report(s: dict[str, Any]) -> str:
+    out = [f"sapgo aicon — self-calibrating bundle adjustment of {s['block']}",
+           f"status: {s['status']} ({s['message']}), {s['iterations']} iterations, {s['seconds']:.1f} s",
+           f"observations {s['n_observations']} ({s['n_image_points']} image points, "
+           f"{len(s['scale_bars'])} scale bar(s)), unknowns {s['n_unknowns']}, "
+           f"datum conditions {s['n_conditions']}, redundancy {s['redundancy']}",
+           f"sigma0 a priori {s['sigma0_apriori']:.6f} mm, a posteriori {s['sigma0']:.6f} mm",
+           f"image residuals: rms vx {s['rms_vx']:.6f} mm, rms vy {s['rms_vy']:.6f} mm, max |v| "
+           f"{s['max_abs_v']:.6f} mm",
+           "", s["validity"], s["outliers"]["summary"]] + ([s["outliers"]["table"]] if s["outliers"]["table"] else []) + [""]
+    for c in s["cameras"]:
+        out.append(f"camera {c['id']} (R0 = {c['R0']:g} mm)")
+        for name, p in c["parameters"].items():
+            sig = f"± {p['sigma']:.6e}" if p["sigma"] is not None else "  fixed"
+            out.append(f"  {name:<3} {p['value']: .6e} {sig}")
+        out.append("  correlation (" + " ".join(c["free"]) + ")")
+        for name, row in zip(c["free"], c["correlation"]):
+            out.append(f"  {name:<3} " + " ".join(f"{x: .3f}" for x in row))
+        out.append("")
+    out.append("exterior orientation:   X0 Y0 Z0 [mm]  ω φ κ [rad]   σ")
+    for im in s["images"]:
+        vv, sg = im["values"], im["sigma"]
+        out.append(f"  {im['id']:>6} " + " ".join(f"{x:11.4f}" for x in vv[:3]) + " "
+                   + " ".join(f"{x:11.8f}" for x in vv[3:]) + "   "
+                   + " ".join(f"{x:.4f}" for x in sg[:3]) + " " + " ".join(f"{x:.6f}" for x in sg[3:]))
+    out.append("")
+    out.append("object points:   X Y Z [mm]   σX σY σZ")
+    for p in s["points"]:
+        out.append(f"  {p['id']:>6} " + " ".join(f"{x:11.4f}" for x in p["values"]) + "   "
+                   + " ".join(f"{x:.4f}" for x in p["sigma"]))
+    for b in s["scale_bars"]:
+        out.append(f"scale bar {b['a']}-{b['b']}: {b['length']:.4f} ± {b['sigma']:.4f} mm, "
+                   f"residual {b['residual']:+.5f} mm")
+    for w in s["warnings"]:
+        out.append(f"warning: {w}")
+    return "\n".join(out) + "\n"
+
+
+def aicon_csv_tables(s: dict[str, Any]) -> dict[str, str]:
+    st = ["image,X0,Y0,Z0,omega,phi,kappa,sX0,sY0,sZ0,somega,sphi,skappa"]
+    st += [",".join([im["id"]] + [repr(float(x)) for x in im["values"] + im["sigma"]]) for im in s["images"]]
+    pt = ["point,X,Y,Z,sX,sY,sZ"]
+    pt += [",".join([p["id"]] + [repr(float(x)) for x in p["values"] + p["sigma"]]) for p in s["points"]]
+    cm = ["camera,parameter,value,sigma"]
+    for c in s["cameras"]:
+        cm += [f"{c['id']},{k},{p['value']!r},{'' if p['sigma'] is None else repr(p['sigma'])}"
+               for k, p in c["parameters"].items()]
+    return {"stations.csv": "\n".join(st) + "\n", "points.csv": "\n".join(pt) + "\n",
+            "cameras.csv": "\n".join(cm) + "\n"}
+
+
+def cmd_aicon(args: argparse.Namespace) -> int:
+    from .atomic import deliver
+    from .report import to_json
+
+    block = read_block(args.block)
+    ap = build_problem(block, sigma_image=args.sigma_image)
+    res, secs = adjust_block(ap, max_iterations=args.max_iterations)
+    summary = aicon_summary(block, ap, res, secs, test_value=args.test_value)
+    report = aicon_text_report(summary)
+    tables = {"report.txt": report, **aicon_csv_tables(summary)}
+    return deliver(report, to_json(summary), tables, out=args.out, json_path=args.json, quiet=args.quiet)
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``aicon`` command to ``sapgo``'s subparsers."""
+    a = subparsers.add_parser("aicon", help="self-calibrating free-network bundle adjustment of an AICON 3D "
+                              "Studio export (.ior .eor .obc .phc .scale)")
+    a.add_argument("block", metavar="PREFIX_OR_DIR", help="file prefix (dir/example) or a directory "
+                   "holding one .ior")
+    a.add_argument("--sigma-image", type=float, default=0.0005, help="σ of image coordinates [mm] "
+                   "(default 0.0005, AICON's a priori value)")
+    a.add_argument("--max-iterations", type=int, default=30)
+    a.add_argument("--test-value", type=float, help="critical |τ| of the outlier test (default: AICON's "
+                   "convention, α = 0.05 for the block shared among all observations)")
+    a.add_argument("--out", metavar="DIR", help="write report.txt, stations.csv, points.csv, cameras.csv into DIR")
+    a.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    a.add_argument("--quiet", action="store_true", help="do not print the report")
+    a.set_defaults(func=cmd_aicon)
+    return a
