@@ -219,9 +219,17 @@ class ConstrainedDenseSystem(DenseSystem):
                              f"({', '.join(datum.names())}): too few datum points or free components")
         Y, Z = Qg[:, :d], Qg[:, d:]
         dp = Y @ np.linalg.solve(Rg.T, c)
+        r_eff = self.r + JD @ dp
+        # One QR of the tall Jacobian serves everything: J D = Q R, so
+        # J D Z = Q (R Z) and Uᵀ r = (SVD of R Z)ᵀ Qᵀ r; Q is never formed.
+        if n > p:
+            from scipy.linalg import qr_multiply
+            qtr, RJ = qr_multiply(JD, r_eff, mode="right")
+        else:
+            qtr, RJ = r_eff, JD
         if strict and p:
             s_all = np.zeros(p)
-            sv = np.linalg.svd(np.linalg.qr(JD, mode="r") if n > p else JD, compute_uv=False)
+            sv = np.linalg.svd(RJ, compute_uv=False)
             s_all[:sv.size] = sv
             n_defect = int(np.sum(s_all <= rcond * s_all[0]))
             if n_defect < d:
@@ -230,32 +238,25 @@ class ConstrainedDenseSystem(DenseSystem):
                     f"network: it has {n_defect} undetermined direction(s), the constraints remove {d}; "
                     "drop the datum parameters the observations determine (the scale when distances are "
                     "observed, the rotation when azimuths are)")
-        JZ = JD @ Z
         q = p - d
-        if n > q:
-            Q, R = np.linalg.qr(JZ)
-            Ur, s, Vt = np.linalg.svd(R)
-            U = Q @ Ur
-        else:
-            U, s, Vt = np.linalg.svd(JZ, full_matrices=True)
+        U, s, Vt = np.linalg.svd(RJ @ Z, full_matrices=True)
         s_full = np.zeros(q)
         s_full[:s.size] = s
         small = s_full <= rcond * (s_full[0] if q else 0.0)
         if np.any(small) and strict:
             raise _rank_error(_directions(Vt[small] @ Z.T, labels), rcond)
         self.deficient |= bool(np.any(small))
-        self.U = U[:, :q] if U.shape[1] > q else U
+        self._g = (U.T @ qtr)[:s.size]
         self.s = s
         self.Vt = Vt[:s.size] @ Z.T
         self.condition = float(s[0] / s[-1]) if s.size and s[-1] > 0 else float("inf")
         self.eig_max = float(s[0] ** 2) if s.size else 0.0
         self.eig_min = float(s[-1] ** 2) if s.size else 0.0
         self._dp = dp
-        self._r_eff = self.r + JD @ dp
 
     def step(self, lam: float = 0.0) -> np.ndarray:
         """Correction of the constrained problem, ``Gᵀ Δ = c`` exactly."""
-        g = self.U.T @ self._r_eff
+        g = self._g
         with np.errstate(divide="ignore", invalid="ignore"):
             coef = np.where(self.s > 0, g / self.s, 0.0) if lam == 0.0 else self.s * g / (self.s ** 2 + lam)
         return self.D * (self._dp - self.Vt.T @ coef)

@@ -339,19 +339,22 @@ class DenseSystem:
         JD = J * self.D
         if n > p:
             # QR first: the SVD of the p×p triangle costs far less than that of
-            # the tall Jacobian, and has the same singular values.
-            Q, R = np.linalg.qr(JD)
+            # the tall Jacobian, and has the same singular values. Q is never
+            # formed: the step needs only Qᵀ r, applied by the reflectors.
+            from scipy.linalg import qr_multiply
+            qtr, R = qr_multiply(JD, self.r, mode="right")
             Ur, s, Vt = np.linalg.svd(R)
-            U = Q @ Ur
+            g = Ur.T @ qtr
         else:
             U, s, Vt = np.linalg.svd(JD, full_matrices=True)
+            g = U.T @ self.r
         s_full = np.zeros(p)
         s_full[:s.size] = s
         small = s_full <= rcond * s_full[0]
         if np.any(small) and strict:
             raise _rank_error(_directions(Vt[small], labels), rcond)
         self.deficient |= bool(np.any(small))
-        self.U = U[:, :p] if U.shape[1] > p else U
+        self._g = g[:s.size]   # Uᵀ r, U the left singular vectors of J D
         self.s = s
         self.Vt = Vt[:s.size]
         # Condition of the equilibrated Jacobian; eigenvalue range of the
@@ -379,7 +382,7 @@ class DenseSystem:
 
     def step(self, lam: float = 0.0) -> np.ndarray:
         """Correction solving ``(N + λ diag N) Δ = −Jᵀ r``."""
-        g = self.U.T @ self.r
+        g = self._g
         # Exactly zero singular values occur only at rank-deficient LM iterates;
         # the damped step ignores them, the plain one must not divide by them.
         with np.errstate(divide="ignore", invalid="ignore"):
