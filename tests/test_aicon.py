@@ -157,6 +157,7 @@ def test_report_parser(report):
     vals, sig = report.eor["1"]
     assert np.allclose(vals, [1606.2912, -869.4681, 244.4480, 1.38765400, 0.65197607, -2.97428824])
     assert np.allclose(sig, [0.0163, 0.0275, 0.0214, 0.000028, 0.000020, 0.000075])
+    assert len(report.rotation) == 115 and np.allclose(report.rotation["1"], [0.000040, 0.000022, 0.000041])
     assert np.allclose(report.points["1089"][1], [0.0040, 0.0089, 0.0067])
 
 
@@ -261,11 +262,19 @@ def test_acceptance_jaicov_self_calibration(block, report):
     eo_ref = np.array([report.eor[im["id"]][1] for im in s["images"]])
     with np.errstate(divide="ignore"):     # the report prints some angle σ as 0.000000
         ratio_eo = np.median(eo / eo_ref, axis=0)
-    # X0, Y0, Z0, ω, φ: measured 1.001 1.000 1.000 0.993 1.092. κ is left out:
-    # its median ratio is 0.62 — the report's angle σ are printed to 1e-6 rad
-    # and do not follow from the same covariance of (ω, φ, κ) (see the issue
-    # note); positions and all object points agree to 0.2 %.
+    # X0, Y0, Z0, ω, φ: measured 1.001 1.000 1.000 0.993 1.092. The report's
+    # κ column is not a propagation of the covariance it prints otherwise
+    # (median ratio 0.62; one image's σ_κ printed as 0): its srx, sry, srz —
+    # σ of the rotations about the object axes, which no Euler singularity
+    # distorts — are twice ours for 113 of 115 images within 5 % (the other
+    # two have 5 rays each), median ratio 1.00 per axis. So the rotational
+    # covariance is AICON's; the κ column is AICON's conversion.
     assert np.all(np.abs(ratio_eo[:5] - 1) < 0.10), ratio_eo
+    rot = np.array([im["sigma_rotation"] for im in s["images"]])
+    rot_ref = np.array([report.rotation[im["id"]] for im in s["images"]]) / 2
+    ratio_rot = rot_ref / rot
+    assert np.all(np.abs(np.median(ratio_rot, axis=0) - 1) < 0.01), np.median(ratio_rot, axis=0)
+    assert np.sum(np.all(np.abs(ratio_rot - 1) < 0.05, axis=1)) >= 113
     sp = np.array([p["sigma"] for p in s["points"]])
     sp_ref = np.array([report.points[p["id"]][1] for p in s["points"]])
     ratio_pt = np.median(sp / sp_ref, axis=0)

@@ -370,6 +370,7 @@ class AiconReport:
     ior: dict[str, tuple[float, float | None]]          # name → (value, σ or None if fixed)
     correlation: dict[tuple[str, str], float]
     eor: dict[str, tuple[np.ndarray, np.ndarray]]        # image → (X0..κ, σ of them)
+    rotation: dict[str, np.ndarray]                      # image → (srx, sry, srz) as printed
     points: dict[str, tuple[np.ndarray, np.ndarray]]     # point → (XYZ, σXYZ)
 
 
@@ -444,6 +445,7 @@ def read_report(path: str | Path) -> AiconReport:
 
     k = section("Äussere Orientierungen") if any("Äussere" in ln for ln in lines) else section("ussere Orient")
     eor: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    rot: dict[str, np.ndarray] = {}
     j = k + 1
     head = re.compile(r"^\s*(\S+)\s+(\S+)\s+(" + _FLOAT + r")\s+(" + _FLOAT + r")\s+(" + _FLOAT + r")\s+("
                       + _FLOAT + r")\s+(" + _FLOAT + r")\s+(" + _FLOAT + r")\s+(\d+)\s*$")
@@ -457,6 +459,11 @@ def read_report(path: str | Path) -> AiconReport:
                 vals = np.r_[[float(m.group(g)) for g in (3, 4, 5)], nums[:3]]
                 sig = np.r_[[float(m.group(g)) for g in (6, 7, 8)], nums[3:6]]
                 eor[m.group(1)] = (vals, sig)
+                # The next line: srx, sry, srz (then max vx, max vy).
+                if j + 2 < len(lines):
+                    more = [float(x) for x in lines[j + 2].split() if re.fullmatch(_FLOAT, x)]
+                    if len(more) >= 3 and not head.match(lines[j + 2]):
+                        rot[m.group(1)] = np.array(more[:3])
                 j += 2
                 continue
         j += 1
@@ -474,7 +481,7 @@ def read_report(path: str | Path) -> AiconReport:
     if not ior or not eor or not pts:
         raise InputError("report: could not parse the interior/exterior orientation or object point tables",
                          file=str(path))
-    return AiconReport(s0, s0a, n, u, b, red, outliers, ior, corr, eor, pts)
+    return AiconReport(s0, s0a, n, u, b, red, outliers, ior, corr, eor, rot, pts)
 
 
 # -- running and reporting -----------------------------------------------------------------
@@ -491,6 +498,21 @@ def adjust_block(ap: AiconProblem, **solve_kw: Any) -> tuple[LeastSquaresResult,
     kw.update(solve_kw)
     res = solve(ap.problem, **kw)
     return res, time.perf_counter() - t0
+
+
+def rotation_sigma(res: LeastSquaresResult) -> np.ndarray:
+    """σ of the small rotations about the object axes of every image [rad],
+    shape (n, 3): with M(ω, φ, κ) = M₀ (I + [δ]×), δ = A (Δω, Δφ, Δκ) and
+    σ_δ = √diag(A C Aᵀ), C the angles' covariance. Free of the Euler angles'
+    singularities; AICON prints twice these values as srx, sry, srz."""
+    from ..geometry.rotation import rotation_matrix_derivatives
+    ang = res.values["stations"][:, 3:6]
+    M, dM = rotation_matrix_derivatives(ang[:, 0], ang[:, 1], ang[:, 2])
+    # Column a of A: the axial vector of M₀ᵀ ∂M/∂(ω, φ, κ)[a] (skew symmetric).
+    S = np.einsum("nji,najk->naik", M, dM)
+    A = np.stack([S[:, :, 2, 1], S[:, :, 0, 2], S[:, :, 1, 0]], axis=1)     # (n, 3 axes, 3 angles)
+    C = res.block_covariances("stations")[:, 3:6, 3:6]
+    return np.sqrt(np.einsum("nia,nab,nib->ni", A, C, A))
 
 
 def aicon_summary(block: AiconBlock, ap: AiconProblem, res: LeastSquaresResult, seconds: float,
@@ -516,6 +538,7 @@ def aicon_summary(block: AiconBlock, ap: AiconProblem, res: LeastSquaresResult, 
                      "free": list(ap.free_camera), "correlation": corr.round(6).tolist()})
     sst = res.std("stations")
     spt = res.std("points")
+    srot = rotation_sigma(res)
     v = res.residuals["image coordinates"]
     summary = {
         "block": str(block.prefix), "status": res.status, "message": res.message,
@@ -528,7 +551,8 @@ def aicon_summary(block: AiconBlock, ap: AiconProblem, res: LeastSquaresResult, 
         "max_abs_v": float(np.abs(v).max()),
         "validity": res.validity_summary(),
         "cameras": cams,
-        "images": [{"id": k, "values": res.values["stations"][j].tolist(), "sigma": sst[j].tolist()}
+        "images": [{"id": k, "values": res.values["stations"][j].tolist(), "sigma": sst[j].tolist(),
+                    "sigma_rotation": srot[j].tolist()}
                    for j, k in enumerate(ap.image_ids)],
         "points": [{"id": k, "values": res.values["points"][j].tolist(), "sigma": spt[j].tolist()}
                    for j, k in enumerate(ap.point_ids)],
@@ -561,12 +585,14 @@ def aicon_text_report(s: dict[str, Any]) -> str:
         for name, row in zip(c["free"], c["correlation"]):
             out.append(f"  {name:<3} " + " ".join(f"{x: .3f}" for x in row))
         out.append("")
-    out.append("exterior orientation:   X0 Y0 Z0 [mm]  ω φ κ [rad]   σ")
+    out.append("exterior orientation:   X0 Y0 Z0 [mm]  ω φ κ [rad]   σ   σ of rotations about the object axes "
+               "X Y Z [rad] (AICON's srx sry srz are twice these)")
     for im in s["images"]:
         vv, sg = im["values"], im["sigma"]
         out.append(f"  {im['id']:>6} " + " ".join(f"{x:11.4f}" for x in vv[:3]) + " "
                    + " ".join(f"{x:11.8f}" for x in vv[3:]) + "   "
-                   + " ".join(f"{x:.4f}" for x in sg[:3]) + " " + " ".join(f"{x:.6f}" for x in sg[3:]))
+                   + " ".join(f"{x:.4f}" for x in sg[:3]) + " " + " ".join(f"{x:.6f}" for x in sg[3:])
+                   + "   " + " ".join(f"{x:.6f}" for x in im["sigma_rotation"]))
     out.append("")
     out.append("object points:   X Y Z [mm]   σX σY σZ")
     for p in s["points"]:
