@@ -48,7 +48,6 @@ from __future__ import annotations
 import argparse
 import io
 import re
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
@@ -691,22 +690,8 @@ def simulation_csv(sims: Sequence[CalibrationSimulation]) -> str:
 # -- the command line -----------------------------------------------------------
 
 def _write(args: argparse.Namespace, report: str, json_text: str, tables: dict[str, str]) -> int:
-    """Write ``--out DIR`` and ``--json PATH`` atomically, then print the report."""
-    from .atomic import write_outputs
-    files: dict[Path, str] = {}
-    if args.out:
-        files.update({Path(args.out) / name: text for name, text in tables.items()})
-    if args.json:
-        files[Path(args.json)] = json_text
-    if files:
-        try:
-            write_outputs(files)
-        except OSError as exc:
-            where = exc.filename if exc.filename is not None else ", ".join(map(str, files))
-            raise SapgoError(f"cannot write {where}: {exc.strerror or exc}") from None
-    if not args.quiet:
-        sys.stdout.write(report)
-    return 0
+    from .atomic import deliver
+    return deliver(report, json_text, tables, out=args.out, json_path=args.json, quiet=args.quiet)
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
