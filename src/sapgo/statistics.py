@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 from scipy import stats
@@ -130,6 +131,59 @@ def variance_factor_test(sigma0: float, sigma0_apriori: float, redundancy: int,
         verdict = (f"computed σ0 is significantly larger than predefined (m0/σ0 = {ratio:.3f} > {high:.3f}, "
                    f"r = {redundancy}): the stated σ are too optimistic, or there are blunders or a wrong model")
     return VarianceFactorTest(float(t), int(redundancy), p, low, high, bool(ok), verdict)
+
+
+def column_rms(a: np.ndarray) -> np.ndarray:
+    """Root mean square of each column of ``a`` (K, p); NaN where K = 0."""
+    return np.sqrt(np.mean(a ** 2, axis=0)) if len(a) else np.full(a.shape[1:], np.nan)
+
+
+class SimulatedCases:
+    """Statistics over K simulated cases of p parameters (a mixin).
+
+    The class using it holds ``parameter_names`` (p), ``std``,
+    ``std_apriori``, ``true_errors`` (K, p), ``status`` (K) and the
+    ``redundancy`` of a case; statistics use the converged cases only.
+    """
+
+    parameter_names: Sequence[str]
+    std: np.ndarray
+    std_apriori: np.ndarray
+    true_errors: np.ndarray
+    status: list[str]
+    redundancy: int
+
+    @property
+    def cases(self) -> int:
+        return len(self.status)
+
+    @property
+    def converged(self) -> np.ndarray:
+        """Mask of the cases whose iteration converged, shape (K,)."""
+        return np.array([s == "converged" for s in self.status], dtype=bool)
+
+    def _std(self, scale: str) -> np.ndarray:
+        return self.std_apriori if scale == "a priori" else self.std
+
+    def expected_rms(self, scale: str = "a priori") -> np.ndarray:
+        """Root mean square of the predicted σ over converged cases, shape (p,)."""
+        return column_rms(self._std(scale)[self.converged])
+
+    def true_rms(self) -> np.ndarray:
+        """Root mean square of the true errors over converged cases, shape (p,)."""
+        return column_rms(self.true_errors[self.converged])
+
+    def coverage(self, scale: str = "a posteriori", confidence: float = 0.99) -> dict[str, list[Coverage]]:
+        """Per free parameter, the coverage of true errors by σ.
+
+        A posteriori σ are judged against Student's t with the redundancy as
+        degrees of freedom, a priori σ against the normal law.
+        """
+        s = self._std(scale)
+        dof = None if scale == "a priori" else self.redundancy
+        ok = self.converged
+        return {p: coverage(self.true_errors[ok, k], s[ok, k], confidence=confidence, dof=dof)
+                for k, p in enumerate(self.parameter_names) if np.any(s[:, k] > 0)}
 
 
 # Outlier tests live with the engine (they need its covariance providers).

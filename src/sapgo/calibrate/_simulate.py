@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from ..geometry import arcsec_to_rad
-from ..statistics import Coverage, coverage
+from ..statistics import SimulatedCases
 from ._calibrate import calibrate
 from ._model import ORIENTATION, directional_angles, interior_components
 
@@ -50,12 +50,8 @@ def reseau_grid(f: float = RBV_FOCAL_LENGTH, field_of_view: float = RBV_FIELD_OF
     return np.array([[x, y] for y in ys for x in xs])
 
 
-def _rms(a: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.mean(a ** 2, axis=0)) if len(a) else np.full(a.shape[1:], np.nan)
-
-
 @dataclass
-class CalibrationSimulation:
+class CalibrationSimulation(SimulatedCases):
     """K independent simulated calibrations of the same configuration.
 
     Arrays of shape (K, p) follow ``parameter_names`` (SI units, radians).
@@ -94,25 +90,8 @@ class CalibrationSimulation:
     seed: int
     redundancy: int
 
-    @property
-    def cases(self) -> int:
-        return self.estimates.shape[0]
-
-    @property
-    def converged(self) -> np.ndarray:
-        return np.array([s == "converged" for s in self.status], dtype=bool)
-
     def index(self, name: str) -> int:
         return self.parameter_names.index(name)
-
-    def expected_rms(self, scale: str = "a priori") -> np.ndarray:
-        """Root mean square of the predicted σ over converged cases, shape (p,)."""
-        s = self.std_apriori if scale == "a priori" else self.std
-        return _rms(s[self.converged])
-
-    def true_rms(self) -> np.ndarray:
-        """Root mean square of the true errors over converged cases, shape (p,)."""
-        return _rms(self.true_errors[self.converged])
 
     def max_last_correction(self) -> np.ndarray:
         """Largest |last correction| per parameter over all cases, shape (p,)."""
@@ -123,28 +102,16 @@ class CalibrationSimulation:
         r = self.correlations[self.converged][:, self.index(a), self.index(b)]
         return float(np.mean(r)) if r.size else float("nan")
 
-    def coverage(self, scale: str = "a posteriori", confidence: float = 0.99) -> dict[str, list[Coverage]]:
-        """Per parameter, the fractions of true errors within 1σ, 2σ, 3σ.
-
-        A posteriori σ are judged against Student's t with the redundancy as
-        degrees of freedom, a priori σ against the normal law.
-        """
-        s = self.std_apriori if scale == "a priori" else self.std
-        dof = None if scale == "a priori" else self.redundancy
-        ok = self.converged
-        return {p: coverage(self.true_errors[ok, k], s[ok, k], confidence=confidence, dof=dof)
-                for k, p in enumerate(self.parameter_names) if np.any(s[:, k] > 0)}
-
     def within(self, k: float = 3.0, scale: str = "a posteriori") -> np.ndarray:
         """Fraction of converged cases whose true error is within kσ, per parameter, shape (p,)."""
-        s = self.std_apriori if scale == "a priori" else self.std
+        s = self._std(scale)
         ok = self.converged
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.mean(np.abs(self.true_errors[ok]) <= k * s[ok], axis=0)
 
     def all_within(self, k: float = 3.0, scale: str = "a posteriori") -> float:
         """Fraction of converged cases in which every parameter's true error is within kσ."""
-        s = self.std_apriori if scale == "a priori" else self.std
+        s = self._std(scale)
         ok = self.converged
         free = np.any(s > 0, axis=0)
         return float(np.mean(np.all(np.abs(self.true_errors[ok][:, free]) <= k * s[ok][:, free], axis=1)))

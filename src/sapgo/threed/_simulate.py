@@ -8,17 +8,12 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..statistics import Coverage, coverage
+from ..statistics import SimulatedCases
 from ._transform import PARAMETERS, ParameterSpec, _as_cov, threed, transformation_model
 
 
-def _rms(a: np.ndarray) -> np.ndarray:
-    """Column root mean square; NaN for no rows."""
-    return np.sqrt(np.mean(a ** 2, axis=0)) if len(a) else np.full(a.shape[1], np.nan)
-
-
 @dataclass
-class ThreedSimulation:
+class ThreedSimulation(SimulatedCases):
     """K independent simulated absolute orientations of the same configuration.
 
     Arrays have shape (K, 7) in the order of :data:`PARAMETERS` (SI units,
@@ -48,35 +43,8 @@ class ThreedSimulation:
     sigma0_apriori: float
     redundancy: int
 
-    @property
-    def cases(self) -> int:
-        return self.estimates.shape[0]
-
-    @property
-    def converged(self) -> np.ndarray:
-        """Mask of the cases whose iteration converged, shape (K,)."""
-        return np.array([s == "converged" for s in self.status], dtype=bool)
-
-    def expected_rms(self, scale: str = "a priori") -> np.ndarray:
-        """Root mean square of the predicted σ over converged cases, shape (7,)."""
-        s = self.std_apriori if scale == "a priori" else self.std
-        return _rms(s[self.converged])
-
-    def true_rms(self) -> np.ndarray:
-        """Root mean square of the true errors over converged cases, shape (7,)."""
-        return _rms(self.true_errors[self.converged])
-
-    def coverage(self, scale: str = "a posteriori", confidence: float = 0.99) -> dict[str, list[Coverage]]:
-        """Per free parameter, the coverage of true errors by σ.
-
-        A posteriori σ are judged against Student's t with the redundancy as
-        degrees of freedom, a priori σ against the normal law.
-        """
-        s = self.std_apriori if scale == "a priori" else self.std
-        dof = None if scale == "a priori" else self.redundancy
-        ok = self.converged
-        return {p: coverage(self.true_errors[ok, k], s[ok, k], confidence=confidence, dof=dof)
-                for k, p in enumerate(PARAMETERS) if np.any(s[:, k] > 0)}
+    #: The order of the arrays' columns.
+    parameter_names = PARAMETERS
 
 
 def simulate(ground: np.ndarray, *, ground_cov: np.ndarray | None, model_cov: np.ndarray,
