@@ -138,6 +138,18 @@ def column_rms(a: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(a ** 2, axis=0)) if len(a) else np.full(a.shape[1:], np.nan)
 
 
+def nan_rms(a: np.ndarray) -> np.ndarray:
+    """Root mean square over axis 0 of the finite entries; NaN (silently)
+    where a column has none (failed cases, points a case does not hold)."""
+    a = np.asarray(a, dtype=float)
+    if not len(a):
+        return np.full(a.shape[1:], np.nan)
+    finite = np.isfinite(a)
+    n = finite.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt(np.sum(np.where(finite, a, 0.0) ** 2, axis=0) / np.where(n > 0, n, np.nan))
+
+
 class SimulatedCases:
     """Statistics over K simulated cases of p parameters (a mixin).
 

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from ..errors import SapgoError
+from ..statistics import nan_rms as _rms  # NaN-aware, silent: the study's own RMS
 
 if TYPE_CHECKING:  # pragma: no cover - for the annotations only
     from ..simulate import Case, ControlEffectiveness, StudyResult
@@ -80,23 +81,6 @@ def _png(fig) -> bytes:
 
 # ---------------------------------------------------------------------------
 # numbers, without warnings
-
-
-def _rms(a: np.ndarray) -> np.ndarray:
-    """RMS over axis 0 of the finite entries; NaN where there are none.
-
-    The same numbers as :meth:`StudyResult.expected_rms` / ``true_rms`` on
-    the same stack, but silent where a column has no finite entry (those
-    methods' ``nanmean`` warns "Mean of empty slice" there).
-    """
-    a = np.asarray(a, dtype=float)
-    finite = np.isfinite(a)
-    count = finite.sum(axis=0)
-    total = np.where(finite, a, 0.0) ** 2
-    total = total.sum(axis=0)
-    out = np.full(total.shape, np.nan)
-    np.divide(total, count, out=out, where=count > 0)
-    return np.sqrt(out)
 
 
 def _normalised(errors: np.ndarray, sigma: np.ndarray) -> np.ndarray:

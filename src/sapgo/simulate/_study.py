@@ -25,7 +25,7 @@ from scipy import stats
 
 from ..bundle import adjust
 from ..errors import SapgoError
-from ..statistics import Coverage, coverage
+from ..statistics import Coverage, coverage, nan_rms
 from ._dtagen import Approximations, FlightConfiguration, ObservationErrors, TrueBlock, generate, true_block
 
 Scale = Literal["a posteriori", "a priori"]
@@ -345,16 +345,6 @@ def _clustered_coverage(e: np.ndarray, s: np.ndarray, confidence: float, dof: in
     return out
 
 
-def _rms(a: np.ndarray, axis=0) -> np.ndarray:
-    """RMS over ``axis`` ignoring NaN; NaN where nothing is left (no warning)."""
-    if not a.shape[axis]:
-        return np.full(a.shape[1:], np.nan)
-    finite = np.isfinite(a)
-    n = finite.sum(axis=axis)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.sqrt(np.sum(np.where(finite, a, 0.0) ** 2, axis=axis) / np.where(n > 0, n, np.nan))
-
-
 @dataclass(frozen=True)
 class Trend:
     """Systematic accumulation along the strip, per axis (§3.3.3 conclusion 3).
@@ -460,14 +450,14 @@ class StudyResult:
 
     def expected_rms(self, which: Literal["stations", "points"] = "stations") -> np.ndarray:
         """RMS over converged cases of σ: (n, 6) or (m, 3)."""
-        return _rms(self.eo("std") if which == "stations" else self.points("std"))
+        return nan_rms(self.eo("std") if which == "stations" else self.points("std"))
 
     def true_rms(self, which: Literal["stations", "points"] = "stations") -> np.ndarray:
         """RMS over converged cases of the true errors: (n, 6) or (m, 3)."""
-        return _rms(self.eo("error") if which == "stations" else self.points("error"))
+        return nan_rms(self.eo("error") if which == "stations" else self.points("error"))
 
     def correction_rms(self, which: Literal["stations", "points"] = "stations") -> np.ndarray:
-        return _rms(self.eo("correction") if which == "stations" else self.points("correction"))
+        return nan_rms(self.eo("correction") if which == "stations" else self.points("correction"))
 
     def flagged_fraction(self) -> np.ndarray:
         """Per station and component, the fraction of converged cases whose
