@@ -251,10 +251,8 @@ def _source(source: object, ids: Sequence[str] | None) -> tuple[list[str], objec
         n = values.shape[0]
         cov = np.asarray(source[1], dtype=float)
         if cov.shape == (n, 3, 3):  # independent points
-            full = np.zeros((3 * n, 3 * n))
-            for k in range(n):
-                full[3 * k:3 * k + 3, 3 * k:3 * k + 3] = cov[k]
-            cov = full
+            from scipy.linalg import block_diag
+            cov = block_diag(*cov)
         if cov.shape != (3 * n, 3 * n):
             raise InputError(f"covariance of {n} points must have shape ({3 * n}, {3 * n}) or ({n}, 3, 3), "
                              f"got {cov.shape}")
