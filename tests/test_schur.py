@@ -179,10 +179,13 @@ def test_band_inverse_is_the_inverse_inside_the_band():
 
 
 def test_sigma_reused_far_from_convergence_and_exact_where_it_decides(monkeypatch):
-    """Large reduced systems reuse σ from an earlier iteration while the
-    corrections are far from negligible: the steps, the solution and σ are
-    those of recomputing σ in every iteration, every ratio that could stop
-    the iteration is exact, and the reused ones are close to the exact ones."""
+    """Large reduced systems estimate σ (a lower bound at first, then σ of
+    the last iteration that computed it) while the corrections are far from
+    negligible, and take σ from the last normal equations once the
+    corrections are negligible: the steps, the solution and σ are those of
+    recomputing σ in every iteration, every ratio that could stop the
+    iteration is exact, and the estimated ones (recomputed with σ at the
+    solution) are close to the exact ones."""
     import sys
     from pathlib import Path
     sys.path.insert(0, str(Path(__file__).parent))
@@ -200,12 +203,30 @@ def test_sigma_reused_far_from_convergence_and_exact_where_it_decides(monkeypatc
     np.testing.assert_allclose(lazy.x, exact.x, rtol=1e-12, atol=1e-9)  # the same steps
     np.testing.assert_allclose(lazy.std("points"), exact.std("points"), rtol=1e-9)
     flags = [it.ratio_estimated for it in lazy.history[1:]]
-    assert any(flags) and not flags[0] and not flags[-1]
+    assert flags[0] and not flags[-1]
     assert not any(it.ratio_estimated for it in exact.history)
     for a, e in zip(lazy.history[1:], exact.history[1:]):
         if a.ratio_estimated:
-            assert a.max_correction_ratio > 10 * kw["correction_tol"]
             assert a.max_correction_ratio == pytest.approx(e.max_correction_ratio, rel=0.1)
         else:
             # corrections near 1e-6 σ carry rounding from threaded BLAS
             assert a.max_correction_ratio == pytest.approx(e.max_correction_ratio, rel=1e-6, abs=1e-6)
+
+
+def test_variance_lower_bound_is_a_lower_bound(monkeypatch):
+    """The bound the lazy σ starts from (1/S_ii, (N_ee⁻¹)_cc) never exceeds
+    diag N⁻¹, on the banded and on the dense reduced path."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from blocks import block_problem, make_block
+
+    from sapgo.lsq import _linear
+    b = make_block(strips=4, photos=12, spacing_px=4)
+    for limit in (0, 10 ** 6):
+        monkeypatch.setattr(_linear.SchurSystem, "EIGH_LIMIT", limit)
+        problem = block_problem(b, seed=1)[0]
+        system = _linear.linear_system(problem, problem.unknown_labels(), 1e-12)
+        bound, exact = system.variance_lower_bound(), system.covariance().diag()
+        assert np.all(bound > 0) and np.all(bound <= exact * (1 + 1e-12))
+        assert np.median(bound / exact) < 0.9  # a bound, not the value

@@ -212,8 +212,9 @@ def bundle_text_report(summary: dict[str, Any], corrections: bool = False) -> st
                 w(f"        camera {cid:<7} " + "  ".join(f"{k} {v:+.4g}" for k, v in vals.items()) + "\n")
     w(f"  {summary['status'].replace('_', ' ')}: {summary['message']}\n")
     if any(it.get("max_correction_ratio_estimated") for it in summary["iterations"]):
-        w("  (≈: judged by σ of an earlier iteration — a large block; σ is recomputed wherever the ratio\n"
-          "   comes near the stopping tolerance, so every stopping decision uses the current σ)\n")
+        w("  (≈: σ not computed in that iteration — a large block — and the ratio shown is against σ at the\n"
+          "   solution; σ is computed wherever the ratio could stop the iteration, so every stopping decision\n"
+          "   uses the current σ)\n")
     if corrections:
         w(f"  (corrections: X_c, Y_c, Z_c and points in {gu}; ω, φ, κ in arc-seconds; cameras in {iu})\n")
 

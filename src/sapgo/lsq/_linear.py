@@ -279,6 +279,12 @@ class SchurCovariance:
                 out[chunk] += (Gp @ Qs) @ np.swapaxes(Gp, 1, 2)
         return out
 
+    def _all_point_blocks(self) -> np.ndarray:
+        """Covariance of every point, shape (nE, k, k), computed once."""
+        if getattr(self, "_blocks", None) is None:
+            self._blocks = self._point_blocks(np.arange(self.NEE_inv.shape[0]))
+        return self._blocks
+
     def diag(self) -> np.ndarray:
         p = self.rpos.size
         d = np.zeros(p)
@@ -286,7 +292,7 @@ class SchurCovariance:
         d[isR] = self.Q.diag()[self.rpos[isR]]
         isE = self.epos[:, 0] >= 0
         if isE.any():
-            blocks = self._point_blocks(np.arange(self.NEE_inv.shape[0]))
+            blocks = self._all_point_blocks()
             d[isE] = blocks[self.epos[isE, 0], self.epos[isE, 1], self.epos[isE, 1]]
         return d
 
@@ -310,7 +316,7 @@ class SchurCovariance:
         if np.all((rows_e >= 0) | ~free.any(axis=1)) and np.any(rows_e >= 0):
             out = np.zeros((n, k, k))
             has = rows_e >= 0
-            blocks = self._point_blocks(rows_e[has])
+            blocks = self._all_point_blocks()[rows_e[has]]
             comp = self.epos[safe, 1]
             cc = comp[has]
             out[has] = blocks[np.arange(has.sum())[:, None, None], cc[:, :, None], cc[:, None, :]]
@@ -414,7 +420,7 @@ class SchurSystem:
     def cheap_covariance(self) -> bool:
         """σ of every camera and point cost about as much as the step itself
         beyond the eigendecomposition's size: the solver then reuses σ from
-        an earlier iteration while the corrections are far from negligible."""
+        an estimate while the corrections are far from negligible."""
         return self.nR <= self.EIGH_LIMIT
 
     def __init__(self, problem: Problem, labels: list[str], rcond: float, strict: bool = True) -> None:
@@ -688,12 +694,16 @@ class SchurSystem:
             NRR = NRR + lam * np.diag(np.diag(NRR)) if self._band is None else NRR
         with np.errstate(all="ignore"):
             NEE_inv = np.linalg.inv(NEE)
+        if lam == 0.0:
+            self._NEE_inv0 = NEE_inv
         tol = max(self.rcond ** 2, 100 * max(self.nR, 1) * np.finfo(float).eps)
         if self._band is not None and self._factor_band(NEE_inv, lam, tol):
             return
         if self._band is not None:  # not positive definite: the dense path diagnoses it
             NRR = self.NRR.toarray() + (lam * np.diag(self.NRR.diagonal()) if lam else 0.0)
         S, G = self._reduce(NEE_inv, NRR)
+        if lam == 0.0:
+            self._S_diag = np.diag(S).copy()
         d = 1.0 / self.dR
         Ss = S * d[:, None] * d[None, :]
         chol = None
@@ -752,6 +762,10 @@ class SchurSystem:
         if piv.min() <= tol:
             return False
         perm, d = self._band[0], 1.0 / self.dR
+        if lam == 0.0:
+            self._S_diag = np.empty(self.nR)
+            self._S_diag[perm] = Sb[0]
+            self._S_diag *= self.dR ** 2
 
         def solve(b: np.ndarray) -> np.ndarray:
             x = np.empty_like(b)
@@ -765,6 +779,19 @@ class SchurSystem:
         self._inverse = lambda: _BandQ(cb, perm, d, self._band_index()[1])
         self._lam, self._G, self._NEE_inv, self._cov = lam, G, NEE_inv, None
         return True
+
+    def variance_lower_bound(self) -> np.ndarray:
+        """A lower bound of diag N⁻¹, shape (n_unknowns,), at no cost beyond the
+        reduction: ``1/S_ii`` for a reduced unknown, ``(N_ee⁻¹)_cc`` for a
+        component of a point (the inverse of a positive definite matrix
+        dominates the inverse of any of its diagonal blocks, and
+        ``(S⁻¹)_ii ≥ 1/S_ii``)."""
+        out = np.empty(self.rpos.size)
+        isR = self.rpos >= 0
+        out[isR] = 1.0 / self._S_diag[self.rpos[isR]]
+        isE = self.epos[:, 0] >= 0
+        out[isE] = self._NEE_inv0[self.epos[isE, 0], self.epos[isE, 1], self.epos[isE, 1]]
+        return out
 
     def _NER_times(self, dR: np.ndarray) -> np.ndarray:
         """N_ER Δ_R per point, shape (nE, k)."""

@@ -381,6 +381,11 @@ class Problem:
             row += n * m
         return r, J
 
+    def weighted_cost(self, residuals: dict[str, np.ndarray]) -> float:
+        """``vᵀ Σ⁻¹ v`` of residuals as returned by :meth:`residuals`."""
+        return float(sum(np.sum(np.einsum("nij,nj->ni", g.whitener, residuals[g.name]) ** 2)
+                         for g in self.groups))
+
     def residuals(self) -> dict[str, np.ndarray]:
         """Unwhitened residuals ``f(x) − l`` per group, shape (n, m) each."""
         out = {}

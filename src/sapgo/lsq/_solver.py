@@ -44,11 +44,11 @@ class Iteration:
     damping : float
         Levenberg–Marquardt damping λ used (0 for plain Gauss–Newton).
     ratio_estimated : bool
-        True when σ_k were not recomputed for this iteration but taken from
-        the last iteration that computed them (large reduced systems, where
-        σ of every unknown costs as much as the step itself, and the ratio
-        was far from the stopping tolerance). A ratio that stops the
-        iteration is always exact.
+        True when σ_k were not computed for this iteration (large reduced
+        systems, where σ of every unknown costs as much as the step itself,
+        and the ratio judged by an estimate of σ was far from the stopping
+        tolerance); the ratio is then that against σ at the solution. A
+        ratio that stops the iteration is always exact.
     """
 
     number: int
@@ -285,20 +285,28 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     reversals = 0
     best_cost = cost
 
-    q_last = None  # √diag N⁻¹ of the last iteration that computed it
+    # σ of every unknown (√diag N⁻¹) costs about as much as a step for large
+    # reduced systems. There it is computed only where the correction rule
+    # could fire: while the ratio judged by an estimate of σ (that of the last
+    # iteration that computed it, or at first a lower bound, which can only
+    # overstate the ratio) is over 10 × correction_tol, the ratio is estimated
+    # and recomputed at the end with σ at the solution. So every stopping
+    # decision is exact. The variance factor is always the current one.
+    q_last = None
+    scales: list[float] = []
 
     def q_of(system) -> np.ndarray:
         # At a rank-deficient LM iterate there are no standard errors to judge
         # the corrections by (NaN: the correction rule cannot fire there).
         return np.full(p, np.nan) if system.deficient else np.sqrt(system.covariance().diag())
 
+    def q_estimate(system) -> np.ndarray:
+        return q_last if q_last is not None else np.sqrt(system.variance_lower_bound())
+
+    residuals_final = None
     for it in range(1, max_iterations + 1):
-        # σ of every unknown is recomputed where that is cheap, in the first
-        # iteration, and wherever the ratio judged by the last σ comes within
-        # a factor 10 of the tolerance — so every stopping decision is exact.
-        # The variance factor is always the current one.
-        estimated = not (system.cheap_covariance or q_last is None or system.deficient)
-        q = q_last if estimated else q_of(system)
+        estimated = not (system.cheap_covariance or system.deficient)
+        q = q_estimate(system) if estimated else q_of(system)
         sd = q * np.sqrt(scale_of(cost))
         if method == "gauss-newton":
             dx = system.step()
@@ -329,6 +337,8 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                 # correction is negligible there (against σ or against the
                 # value itself, for residuals at rounding level as in NIST
                 # Lanczos1), otherwise stuck (e.g. a vanishing Jacobian).
+                if estimated:
+                    sd = q_of(system) * np.sqrt(scale_of(cost))
                 gn = np.abs(system.step())
                 tol = np.maximum(1e-4 * np.nan_to_num(sd), 1e-8 * np.abs(x))
                 if np.all(gn <= tol):
@@ -337,22 +347,34 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                     status, message = "stalled", (f"no correction lowers the cost although the gradient does not "
                                                   f"vanish (iteration {it}): not at a minimum")
                 break
-        new = linear_system(problem, labels, rcond, strict)
-        if not new.finite:
-            status, message = "diverging", f"residuals became non-finite in iteration {it}"
-            problem.set_vector(x)
-            break
-        cost_new = new.cost
 
         def ratio_of(sd: np.ndarray) -> float:
             return (float("nan") if system.deficient else
                     float(np.max(np.abs(dx) / np.where(sd > 0, sd, np.inf))) if p else 0.0)
         ratio = ratio_of(sd)
-        if estimated and (correction_tol is None or ratio < 10.0 * correction_tol):
+        if estimated and correction_tol is not None and ratio < 10.0 * correction_tol:
             q, estimated = q_of(system), False
             ratio = ratio_of(q * np.sqrt(scale_of(cost)))
         if not estimated:
             q_last = q
+        rule_dx = correction_tol is not None and not estimated and bool(ratio < correction_tol)
+        # Error-free data: the residuals vanish, σ with them, and the
+        # corrections become rounding noise that no σ-relative rule catches.
+        rule_round = bool(np.all(np.abs(dx) <= 1e-12 * np.abs(x + dx))) and p > 0
+        if not system.cheap_covariance and (rule_dx or rule_round):
+            # The corrections are negligible against σ: the normal equations at
+            # the new values would give the same σ to far below its own
+            # precision. Only the residuals are evaluated there.
+            residuals_final = problem.residuals()
+            new, cost_new = None, problem.weighted_cost(residuals_final)
+        else:
+            new = linear_system(problem, labels, rcond, strict)
+            if not new.finite:
+                status, message = "diverging", f"residuals became non-finite in iteration {it}"
+                problem.set_vector(x)
+                break
+            cost_new = new.cost
+        scales.append(scale_of(cost))
         history.append(Iteration(it, m0_of(cost_new), cost_new, dx.copy(), ratio, damping, estimated))
         prev_dx = history[-2].corrections
         if prev_dx is not None and method == "gauss-newton":
@@ -365,7 +387,9 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
             shrinking = np.linalg.norm(dx) < 0.5 * np.linalg.norm(prev_dx)
             reversals = (reversals + 1 if (cosang < -0.5 and cost_new >= 0.999 * best_cost
                                            and not shrinking) else 0)
-        x, system, cost = x + dx, new, cost_new
+        x, cost = x + dx, cost_new
+        if new is not None:
+            system = new
         best_cost = min(best_cost, cost)
 
         # A heavily damped step barely changes σ0 far from the minimum; the σ0
@@ -373,10 +397,6 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         undamped = damping < 0.01 * system.eig_min if method != "gauss-newton" else True
         rule_s0 = (sigma0_rtol is not None and redundancy > 0 and undamped
                    and abs(history[-1].sigma0 - history[-2].sigma0) < sigma0_rtol * s0)
-        rule_dx = correction_tol is not None and bool(ratio < correction_tol)
-        # Error-free data: the residuals vanish, σ with them, and the
-        # corrections become rounding noise that no σ-relative rule catches.
-        rule_round = bool(np.all(np.abs(dx) <= 1e-12 * np.abs(x))) and p > 0
         if rule_s0 or rule_dx or rule_round:
             status = "converged"
             message = (f"σ0 changed by less than {sigma0_rtol:g}·σ0 in iteration {it}" if rule_s0 else
@@ -394,6 +414,12 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                            f"without lowering σ0 (iteration {it})")
                 break
 
+    if any(h.ratio_estimated for h in history):
+        q = q_of(system)
+        for h, scale in zip(history[1:], scales):
+            if h.ratio_estimated:
+                sd = q * np.sqrt(scale)
+                h.max_correction_ratio = float(np.max(np.abs(h.corrections) / np.where(sd > 0, sd, np.inf)))
     last = history[-1]
     if status == "converged" and len(history) >= 3 and history[-1].corrections is not None:
         a, b = history[-1].corrections, history[-2].corrections
@@ -408,4 +434,5 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         sigma0_apriori=s0, sigma0=m0_of(cost), redundancy=redundancy, n_observations=n,
         n_unknowns=p, labels=labels, x=problem.get_vector(), cov=system.covariance(),
         values={k: ps.values.copy() for k, ps in problem.parameter_sets.items()},
-        residuals=problem.residuals(), condition=system.condition, warnings=warnings)
+        residuals=residuals_final if residuals_final is not None else problem.residuals(),
+        condition=system.condition, warnings=warnings)
