@@ -172,10 +172,12 @@ def test_band_inverse_is_the_inverse_inside_the_band():
         A[np.arange(n - k), np.arange(k, n)] = v
     ab = np.array([np.concatenate([np.diag(A, -k), np.zeros(k)]) for k in range(b + 1)])
     Z = np.linalg.inv(A)
-    for block in (4, 7, 16, 256):  # narrower, equal to and wider than the band; one block
-        zb = _band_inverse(cholesky_banded(ab, lower=True), block=block)
+    for block in (1, 4, 7, 16, 256):  # narrower, equal to and wider than the band; one block
+        zc = _band_inverse(np.ascontiguousarray(cholesky_banded(ab, lower=True).T), block=block)
         for k in range(b + 1):
-            np.testing.assert_allclose(zb[k, :n - k], np.diag(Z, -k), rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(zc[:n - k, k], np.diag(Z, -k), rtol=1e-12, atol=1e-15)
+        # Padding past the last column is never read as data.
+        assert np.all(zc[n - b:, :][np.arange(b)[:, None] + np.arange(b + 1)[None, :] >= b] == 0)
 
 
 def test_sigma_reused_far_from_convergence_and_exact_where_it_decides(monkeypatch):

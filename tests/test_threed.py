@@ -43,6 +43,21 @@ def test_rotation_derivatives_match_finite_differences():
     assert np.allclose(np.moveaxis(fd, -1, 0), dM, atol=1e-9)
 
 
+def test_rotation_derivatives_vectorised_are_eq_4_1_and_its_derivatives():
+    """The element-by-element M and ∂M of the collinearity hot path against
+    Eq. (4.1) written out, the product R3 R2 R1 and finite differences."""
+    rng = np.random.default_rng(3)
+    a = rng.uniform(-np.pi, np.pi, (50, 3))
+    a[:, 1] /= 2
+    M, dM = rotation_matrix_derivatives(a[:, 0], a[:, 1], a[:, 2])
+    assert M.shape == (50, 3, 3) and dM.shape == (50, 3, 3, 3)
+    np.testing.assert_allclose(M, rotation_matrix(a[:, 0], a[:, 1], a[:, 2]), atol=1e-15)
+    for i in range(0, 50, 7):
+        np.testing.assert_allclose(M[i], eq41_elements(*a[i]), atol=1e-15)
+        fd = numerical_jacobian(lambda v: rotation_matrix(*v).ravel(), a[i]).reshape(3, 3, 3)
+        np.testing.assert_allclose(dM[i], np.moveaxis(fd, -1, 0), atol=1e-9)
+
+
 def test_transformation_jacobians_match_finite_differences():
     rng = np.random.default_rng(5)
     n = 6

@@ -43,25 +43,32 @@ def collinearity(station: np.ndarray, point: np.ndarray, interior: np.ndarray
     J_interior : ndarray, shape (n, 2, 3)
     """
     M, dM = rotation_matrix_derivatives(station[:, 3], station[:, 4], station[:, 5])
+    n = len(station)
     d = point - station[:, :3]
     c = np.einsum("nji,nj->ni", M, d)                      # Mᵀ d
-    dc_dang = np.einsum("naji,nj->nia", dM, d)             # (∂M/∂a)ᵀ d, (n, 3, 3)
+    # ∂c/∂(ω, φ, κ) = (∂M/∂a)ᵀ d; ∂M/∂ω and ∂M/∂κ are M with columns or rows
+    # permuted (rotation.py), so only φ needs a product.
+    dc = np.empty((n, 3, 3))                               # [n, component of c, angle]
+    dc[:, 0, 0] = 0.0
+    dc[:, 1, 0] = -c[:, 2]
+    dc[:, 2, 0] = c[:, 1]
+    dc[:, :, 1] = np.einsum("nji,nj->ni", dM[:, 1], d)
+    dc[:, :, 2] = M[:, 1, :] * d[:, :1] - M[:, 0, :] * d[:, 1:2]
     f = interior[:, 2]
     u, v, w = c[:, 0], c[:, 1], c[:, 2]
-    xy = np.stack([interior[:, 0] - f * u / w, interior[:, 1] - f * v / w], axis=-1)
-    # ∂(x, y)/∂c
-    dxy_dc = np.zeros((len(u), 2, 3))
-    dxy_dc[:, 0, 0] = -f / w
-    dxy_dc[:, 0, 2] = f * u / w ** 2
-    dxy_dc[:, 1, 1] = -f / w
-    dxy_dc[:, 1, 2] = f * v / w ** 2
-    J_point = np.einsum("nac,njc->naj", dxy_dc, M)         # ∂c/∂X = Mᵀ
-    J_station = np.empty((len(u), 2, 6))
+    # x = x_p + s·u, y = y_p + s·v with s = −f/w, so ∂(x, y)/∂c = s·(e_x − (u/w) e_z), s·(e_y − (v/w) e_z).
+    sc, xt, yt = -f / w, u / w, v / w
+    xy = np.stack([interior[:, 0] + sc * u, interior[:, 1] + sc * v], axis=-1)
+    J_point = np.empty((n, 2, 3))                          # ∂c_i/∂X_j = M[j, i]
+    J_point[:, 0, :] = sc[:, None] * (M[:, :, 0] - xt[:, None] * M[:, :, 2])
+    J_point[:, 1, :] = sc[:, None] * (M[:, :, 1] - yt[:, None] * M[:, :, 2])
+    J_station = np.empty((n, 2, 6))
     J_station[:, :, :3] = -J_point
-    J_station[:, :, 3:] = dxy_dc @ dc_dang
-    J_interior = np.zeros((len(u), 2, 3))
+    J_station[:, 0, 3:] = sc[:, None] * (dc[:, 0, :] - xt[:, None] * dc[:, 2, :])
+    J_station[:, 1, 3:] = sc[:, None] * (dc[:, 1, :] - yt[:, None] * dc[:, 2, :])
+    J_interior = np.zeros((n, 2, 3))
     J_interior[:, 0, 0] = 1.0
     J_interior[:, 1, 1] = 1.0
-    J_interior[:, 0, 2] = -u / w
-    J_interior[:, 1, 2] = -v / w
+    J_interior[:, 0, 2] = -xt
+    J_interior[:, 1, 2] = -yt
     return xy, J_station, J_point, J_interior

@@ -27,13 +27,7 @@ def _elementary(omega: np.ndarray, phi: np.ndarray, kappa: np.ndarray):
                    np.stack([sp, zero, cp], -1)], -2)
     R3 = np.stack([np.stack([ck, sk, zero], -1), np.stack([-sk, ck, zero], -1),
                    np.stack([zero, zero, one], -1)], -2)
-    dR1 = np.stack([np.stack([zero, zero, zero], -1), np.stack([zero, -so, co], -1),
-                    np.stack([zero, -co, -so], -1)], -2)
-    dR2 = np.stack([np.stack([-sp, zero, -cp], -1), np.stack([zero, zero, zero], -1),
-                    np.stack([cp, zero, -sp], -1)], -2)
-    dR3 = np.stack([np.stack([-sk, ck, zero], -1), np.stack([-ck, -sk, zero], -1),
-                    np.stack([zero, zero, zero], -1)], -2)
-    return R1, R2, R3, dR1, dR2, dR3
+    return R1, R2, R3
 
 
 def rotation_matrix(omega, phi, kappa) -> np.ndarray:
@@ -48,7 +42,7 @@ def rotation_matrix(omega, phi, kappa) -> np.ndarray:
     -------
     ndarray, shape (3, 3) or (n, 3, 3)
     """
-    R1, R2, R3, *_ = _elementary(*np.broadcast_arrays(*np.asarray([omega, phi, kappa])))
+    R1, R2, R3 = _elementary(*np.broadcast_arrays(*np.asarray([omega, phi, kappa])))
     return R3 @ R2 @ R1
 
 
@@ -61,9 +55,41 @@ def rotation_matrix_derivatives(omega, phi, kappa) -> tuple[np.ndarray, np.ndarr
     dM : ndarray, shape (..., 3, 3, 3)
         ``dM[..., a, :, :] = ∂M/∂(ω, φ, κ)[a]``.
     """
-    R1, R2, R3, dR1, dR2, dR3 = _elementary(*np.broadcast_arrays(*np.asarray([omega, phi, kappa])))
-    M = R3 @ R2 @ R1
-    dM = np.stack([R3 @ R2 @ dR1, R3 @ dR2 @ R1, dR3 @ R2 @ R1], axis=-3)
+    # Element by element from Eq. (4.1): per observation in the collinearity
+    # hot path, where products of stacked 3×3 matrices cost ten times more.
+    omega, phi, kappa = np.broadcast_arrays(*np.asarray([omega, phi, kappa], dtype=float))
+    co, so = np.cos(omega), np.sin(omega)
+    cp, sp = np.cos(phi), np.sin(phi)
+    ck, sk = np.cos(kappa), np.sin(kappa)
+    M = np.empty(omega.shape + (3, 3))
+    dM = np.empty(omega.shape + (3, 3, 3))
+    spck, spsk = sp * ck, sp * sk
+    M[..., 0, 0] = cp * ck
+    M[..., 0, 1] = co * sk + so * spck
+    M[..., 0, 2] = so * sk - co * spck
+    M[..., 1, 0] = -cp * sk
+    M[..., 1, 1] = co * ck - so * spsk
+    M[..., 1, 2] = so * ck + co * spsk
+    M[..., 2, 0] = sp
+    M[..., 2, 1] = -so * cp
+    M[..., 2, 2] = co * cp
+    # ∂/∂ω: columns (0, −m_·3, m_·2); ∂/∂κ: rows (m_2·, −m_1·, 0).
+    dM[..., 0, :, 0] = 0.0
+    dM[..., 0, :, 1] = -M[..., :, 2]
+    dM[..., 0, :, 2] = M[..., :, 1]
+    dM[..., 2, 0, :] = M[..., 1, :]
+    dM[..., 2, 1, :] = -M[..., 0, :]
+    dM[..., 2, 2, :] = 0.0
+    cpck, cpsk = cp * ck, cp * sk
+    dM[..., 1, 0, 0] = -spck
+    dM[..., 1, 0, 1] = so * cpck
+    dM[..., 1, 0, 2] = -co * cpck
+    dM[..., 1, 1, 0] = spsk
+    dM[..., 1, 1, 1] = -so * cpsk
+    dM[..., 1, 1, 2] = co * cpsk
+    dM[..., 1, 2, 0] = cp
+    dM[..., 1, 2, 1] = so * sp
+    dM[..., 1, 2, 2] = -co * sp
     return M, dM
 
 

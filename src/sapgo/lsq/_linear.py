@@ -80,40 +80,62 @@ class _DenseQ:
         return self.Q @ B
 
 
+class _BandIndex:
+    """Flat band positions of N_RR's entries, then of every coupling group's
+    cliques (nP, w, w), in one array: S is scattered in one pass."""
+
+    def __init__(self, flat: np.ndarray, offsets: list[int], shapes: list[tuple[int, int, int]]) -> None:
+        self.flat, self.offsets, self.shapes = flat, offsets, shapes
+        # Scratch for the values scattered by flat, reused in every iteration:
+        # a fresh array of this size costs more in page faults than filling it.
+        self.scratch = np.empty(flat.size)
+
+    def part(self, a: np.ndarray, g: int) -> np.ndarray:
+        """Coupling group g's slice of an array laid out like ``flat``, as (nP, w, w)."""
+        return a[self.offsets[g + 1]:self.offsets[g + 2]].reshape(self.shapes[g])
+
+
 class _BandQ:
     """Q_RR = S⁻¹ from a banded Cholesky factor of the permuted, equilibrated S.
 
     Entries inside the band (all a point's cameras, every camera's own
     block) come from the selected inverse computed by Takahashi's recurrence
-    in O(n b²) (n = 6000, b = 400: 0.26 s, against 2.7 s for the dense
-    inverse); any other product through banded solves.
+    in O(n b²); any other product through banded solves. Band arrays are
+    held column by column, ``Xc[j, d] = X[j + d, j]`` (LAPACK's lower band
+    storage transposed), so entry (i, j) sits at flat position
+    ``min(i, j)·(b + 1) + |i − j|``.
     """
 
-    def __init__(self, cb: np.ndarray, perm: np.ndarray, d: np.ndarray, cliques: list | None = None) -> None:
+    def __init__(self, cb: np.ndarray, perm: np.ndarray, d: np.ndarray, cliques: _BandIndex | None = None) -> None:
         from scipy.linalg import cho_solve_banded
-        self.cb, self.perm, self.d, self.cliques = cb, perm, d, cliques
+        self.perm, self.d, self.cliques = perm, d, cliques
         self.pos = np.empty_like(perm)
         self.pos[perm] = np.arange(perm.size)
         self.shape = (perm.size, perm.size)
-        self.zb = _band_inverse(cb)
+        self.b = cb.shape[0] - 1
+        self.zc = _band_inverse(np.ascontiguousarray(cb.T))
         self._solve = lambda B: cho_solve_banded((cb, True), B, check_finite=False)
 
     def take(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         pr, pc = self.pos[rows], self.pos[cols]
         off = np.abs(pr - pc)
-        b = self.cb.shape[0] - 1
-        if np.any(off > b):
+        if np.any(off > self.b):
             raise ValueError("entry outside the band of the reduced system")
-        return self.zb[off, np.minimum(pr, pc)] * self.d[rows] * self.d[cols]
+        return self.zc[np.minimum(pr, pc), off] * self.d[rows] * self.d[cols]
 
     def diag(self) -> np.ndarray:
-        return self.zb[0, self.pos] * self.d ** 2
+        return self.zc[self.pos, 0] * self.d ** 2
 
-    def clique(self, g: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        """Q among the reduced columns ``cols`` (n, w) of rows ``rows`` of
-        coupling group ``g`` — one gather through the cached band index."""
-        dc = self.d[cols]
-        return self.zb.reshape(-1)[self.cliques[g][rows]] * dc[:, :, None] * dc[:, None, :]
+    def quadratic(self, g: int, rows: np.ndarray, cols: np.ndarray, G: np.ndarray) -> np.ndarray:
+        """``G Q Gᵀ`` per row, for rows ``rows`` of coupling group ``g`` whose
+        reduced columns are ``cols`` (n, w) and ``G`` (n, k, w) — Q among the
+        columns by one gather through the cached band index, the
+        equilibration folded into G."""
+        index = self.cliques.part(self.cliques.flat, g)
+        contiguous = rows.size and rows[-1] - rows[0] + 1 == rows.size and np.all(np.diff(rows) == 1)
+        Z = self.zc.reshape(-1)[index[rows[0]:rows[-1] + 1] if contiguous else index[rows]]
+        Gd = G * self.d[cols][:, None, :]
+        return (Gd @ Z) @ np.swapaxes(Gd, 1, 2)
 
     def times(self, B: np.ndarray) -> np.ndarray:
         B = np.asarray(B, dtype=float)
@@ -123,47 +145,57 @@ class _BandQ:
         return X * (self.d if B.ndim == 1 else self.d[:, None])
 
 
-def _band_inverse(cb: np.ndarray, block: int = 256) -> np.ndarray:
-    """Band of A⁻¹ from the lower banded Cholesky factor of A (Takahashi).
+def _band_inverse(Lc: np.ndarray, block: int = 128) -> np.ndarray:
+    """Band of A⁻¹ from the banded Cholesky factor L of A (Takahashi).
 
-    ``cb[d, j] = L[j + d, j]``; returns ``zb[d, j] = (A⁻¹)[j + d, j]``. From
-    ``Lᵀ Z = L⁻¹``, for a block of columns J with the band rows K below it,
-    ``Z_KJ = −Z_KK L_KJ L_JJ⁻¹`` and ``Z_JJ = L_JJ⁻ᵀ (L_JJ⁻¹ − L_KJᵀ Z_KJ)``:
-    only entries inside the band are needed, and blocks make it matrix
-    products (O(n b²) in BLAS).
+    ``Lc[j, d] = L[j + d, j]``, shape (n, b + 1); returns ``Zc[j, d] =
+    (A⁻¹)[j + d, j]``. From ``Lᵀ Z = L⁻¹``, for a block of columns J with
+    the band rows K below it, ``Z_KJ = −Z_KK L_KJ L_JJ⁻¹`` and
+    ``Z_JJ = L_JJ⁻ᵀ (L_JJ⁻¹ − L_KJᵀ Z_KJ)``: only entries inside the band are
+    needed, and blocks make it matrix products (O(n b²) in BLAS).
+
+    Entry (r, j) of the band lies at flat position ``j·b + r`` of the
+    column-major storage, so every window of rows and columns is a strided
+    view (strides 1 and b) — valid inside the band, aliasing other entries
+    outside it, which are masked.
     """
-    from scipy.linalg import solve_triangular
-    b, n = cb.shape[0] - 1, cb.shape[1]
-    zb = np.zeros(cb.shape)  # C order: gathered through flat indices
+    from numpy.lib.stride_tricks import as_strided
+    from scipy.linalg.lapack import dtrtri
+    n, b = Lc.shape[0], Lc.shape[1] - 1
+    size = n * (b + 1)
+    Lf = np.zeros(size + b + 1)   # padding: windows may end past the last column
+    Lf[:size] = Lc.ravel()
+    Zf = np.zeros_like(Lf)
+    step = Lf.itemsize
 
-    def dense_lower(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        dd = rows[:, None] - cols[None, :]
-        ok = (dd >= 0) & (dd <= b)
-        out = np.zeros(dd.shape)
-        out[ok] = cb[dd[ok], np.broadcast_to(cols, dd.shape)[ok]]
-        return out
+    def window(buf: np.ndarray, r0: int, j0: int, rows: int, cols: int) -> np.ndarray:
+        return as_strided(buf[j0 * b + r0:], shape=(rows, cols), strides=(step, step * b))
+
+    def in_band(r0: int, j0: int, rows: int, cols: int) -> np.ndarray:
+        dd = np.arange(r0, r0 + rows)[:, None] - np.arange(j0, j0 + cols)[None, :]
+        return (dd >= 0) & (dd <= b)
 
     for j1 in range(n, 0, -block):
         j0 = max(0, j1 - block)
-        J = np.arange(j0, j1)
-        K = np.arange(j1, min(n, j1 + b))
-        LJJ = dense_lower(J, J)
-        LJJ_inv = solve_triangular(LJJ, np.eye(J.size), lower=True, check_finite=False)
-        if K.size:
-            LKJ = dense_lower(K, J)
-            dd = np.abs(K[:, None] - K[None, :])
-            ZKK = zb[dd, np.minimum(K[:, None], K[None, :])]
+        nJ, nK = j1 - j0, min(n, j1 + b) - j1
+        mJJ = in_band(j0, j0, nJ, nJ)
+        # dtrtri on the transpose: an upper triangle in Fortran order, no copy.
+        UJJ_inv, info = dtrtri(np.where(mJJ, window(Lf, j0, j0, nJ, nJ), 0.0).T, lower=0)
+        if info:
+            raise np.linalg.LinAlgError(f"trtri failed (info {info})")
+        LJJ_inv = UJJ_inv.T
+        if nK:
+            mKJ = in_band(j1, j0, nK, nJ)
+            LKJ = np.where(mKJ, window(Lf, j1, j0, nK, nJ), 0.0)
+            low = np.tril(window(Zf, j1, j1, nK, nK))  # nK ≤ b: all of K×K is in the band
+            ZKK = low + np.tril(low, -1).T
             ZKJ = -(ZKK @ LKJ) @ LJJ_inv
-            ZJJ = LJJ_inv.T @ (LJJ_inv - LKJ.T @ ZKJ)
-            dk = K[:, None] - J[None, :]
-            ok = dk <= b
-            zb[dk[ok], np.broadcast_to(J, dk.shape)[ok]] = ZKJ[ok]
+            ZJJ = UJJ_inv @ (LJJ_inv - LKJ.T @ ZKJ)
+            np.copyto(window(Zf, j1, j0, nK, nJ), ZKJ, where=mKJ)
         else:
-            ZJJ = LJJ_inv.T @ LJJ_inv
-        dj = J[:, None] - J[None, :]
-        low = (dj >= 0) & (dj <= b)
-        zb[dj[low], np.broadcast_to(J, dj.shape)[low]] = ZJJ[low]
-    return zb
+            ZJJ = UJJ_inv @ LJJ_inv
+        np.copyto(window(Zf, j0, j0, nJ, nJ), ZJJ, where=mJJ)
+    return Zf[:size].reshape(n, b + 1)
 
 
 def _spectral_order(pattern) -> np.ndarray | None:
@@ -266,17 +298,21 @@ class SchurCovariance:
         """``N_ee⁻¹ + G_e Q G_eᵀ`` for the given points, shape (n, k, k)."""
         out = self.NEE_inv[points].copy()
         g_of = self.group_of[points]
+        banded = getattr(self.Q, "cliques", None) is not None
         for g, (P, pc, G) in enumerate(self.coupling):
             sel = np.flatnonzero(g_of == g)
-            for chunk in np.array_split(sel, max(1, sel.size // 20000 + 1)):
-                if chunk.size == 0:
-                    continue
+            # Chunks of about 2²⁰ clique entries: bounded memory, cache-sized.
+            per = max(1, 2 ** 20 // pc.shape[1] ** 2)
+            for start in range(0, sel.size, per):
+                chunk = sel[start:start + per]
                 pos = self.pos_in[points[chunk]]
-                cc = pc[pos]
-                Qs = (self.Q.clique(g, pos, cc) if getattr(self.Q, "cliques", None) is not None
-                      else self.Q.take(*np.broadcast_arrays(cc[:, :, None], cc[:, None, :])))
-                Gp = G[pos]
-                out[chunk] += (Gp @ Qs) @ np.swapaxes(Gp, 1, 2)
+                if banded:
+                    out[chunk] += self.Q.quadratic(g, pos, pc[pos], G[pos])
+                else:
+                    cc = pc[pos]
+                    Gp = G[pos]
+                    Qs = self.Q.take(*np.broadcast_arrays(cc[:, :, None], cc[:, None, :]))
+                    out[chunk] += (Gp @ Qs) @ np.swapaxes(Gp, 1, 2)
         return out
 
     def _all_point_blocks(self) -> np.ndarray:
@@ -474,8 +510,13 @@ class SchurSystem:
                 Jw = np.matmul(g.whitener, np.asarray(Jb, dtype=float).reshape(n, m, -1))
                 if s == E:
                     JwE, eidx = Jw * freeE[idx][:, None, :], idx
-                    np.add.at(NEE, idx, np.matmul(np.swapaxes(JwE, 1, 2), JwE))
-                    np.add.at(bE, idx, np.einsum("nmk,nm->nk", JwE, rw))
+                    # Summed over the members of each point (bincount: np.add.at is slow).
+                    at = (idx * k)[:, None] + np.arange(k)
+                    NEE += np.bincount(((at * k)[:, :, None] + np.arange(k)).ravel(),
+                                       weights=np.matmul(np.swapaxes(JwE, 1, 2), JwE).ravel(),
+                                       minlength=nE * k * k).reshape(nE, k, k)
+                    bE += np.bincount(at.ravel(), weights=np.einsum("nmk,nm->nk", JwE, rw).ravel(),
+                                      minlength=nE * k).reshape(nE, k)
                     continue
                 u = index[s][idx]
                 cols = np.where(u >= 0, rpos[np.maximum(u, 0)], -1)
@@ -493,18 +534,13 @@ class SchurSystem:
                 pw.append(W[keep])
             row += n * m
         self.r, self.cost = r, float(r @ r)
-        if jr:
-            JR = sparse.csr_matrix((np.concatenate([t[2] for t in jr]),
-                                    (np.concatenate([t[0] for t in jr]), np.concatenate([t[1] for t in jr]))),
-                                   shape=(n_obs, nR))
-        else:
-            JR = sparse.csr_matrix((n_obs, nR))
+        JR = self._jacobian_R(problem, jr, (n_obs, nR))
         self.finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(JR.data)) and np.all(np.isfinite(NEE))
                            and all(np.all(np.isfinite(w)) for w in pw))
         self.deficient = False
         if not self.finite:
             return
-        self.coupling = self._couple(pe, pc, pw, nE, k)
+        self.coupling = self._couple(pe, pc, pw, nE, k, problem)
         fb, fc = np.nonzero(~freeE)
         NEE[fb, fc, fc] = 1.0
         self.NEE, self.bE = NEE, bE
@@ -526,8 +562,14 @@ class SchurSystem:
                 raise _untouched_error(sorted(names, key=labels.index))
             self.deficient = True
         self.dE, self.dR = np.where(dE > 0, dE, 1.0), np.where(dR > 0, dR, 1.0)
-        eigE = np.linalg.eigvalsh(NEE / self.dE[:, :, None] / self.dE[:, None, :])
-        badE = eigE[:, 0] <= max(rcond ** 2, 100 * k * np.finfo(float).eps) * eigE[:, -1]
+        # λ_min/λ_max ≥ det/trᵏ for a positive semi-definite block: only the
+        # blocks this bound does not clear need their eigenvalues.
+        NEEs = NEE / self.dE[:, :, None] / self.dE[:, None, :]
+        limit = max(rcond ** 2, 100 * k * np.finfo(float).eps)
+        badE = ~(np.linalg.det(NEEs) > limit * np.trace(NEEs, axis1=1, axis2=2) ** k)
+        if badE.any():
+            eigE = np.linalg.eigvalsh(NEEs[badE])
+            badE[badE] = eigE[:, 0] <= limit * eigE[:, -1]
         if badE.any():
             if strict:
                 blocks = np.flatnonzero(badE)
@@ -540,26 +582,61 @@ class SchurSystem:
         self._factor(0.0, strict)
 
     @staticmethod
-    def _couple(pe, pc, pw, nE: int, k: int) -> list:
-        """N_ER per point, grouped by the number of reduced columns it couples to."""
+    def _jacobian_R(problem: Problem, jr: list, shape: tuple[int, int]):
+        """The whitened Jacobian of the reduced unknowns as CSR, from (rows,
+        cols, values) per group and parameter set. Its structure is the same
+        in every iteration: kept on the problem while rows and cols are
+        unchanged (repeated entries stay separate; products sum them)."""
+        from scipy import sparse
+        if not jr:
+            return sparse.csr_matrix(shape)
+        rows, cols = np.concatenate([t[0] for t in jr]), np.concatenate([t[1] for t in jr])
+        vals = np.concatenate([t[2] for t in jr])
+        cache = getattr(problem, "_schur_jacobian", None)
+        if cache is None or not (cache[0] == shape and np.array_equal(cache[1], rows) and np.array_equal(cache[2], cols)):
+            order = np.argsort(rows, kind="stable")
+            indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=shape[0]))])
+            cache = (shape, rows, cols, order, cols[order], indptr)
+            problem._schur_jacobian = cache
+        _, _, _, order, indices, indptr = cache
+        return sparse.csr_matrix((vals[order], indices, indptr), shape=shape)
+
+    @staticmethod
+    def _couple(pe, pc, pw, nE: int, k: int, problem: Problem | None = None) -> list:
+        """N_ER per point, grouped by the number of reduced columns it couples to.
+
+        The grouping depends only on which points and columns observations
+        couple, the same in every iteration: kept on the problem and reused
+        while the (point, column) pairs are unchanged.
+        """
         if not pe:
             return []
         e, c, w = np.concatenate(pe), np.concatenate(pc), np.concatenate(pw)
-        order = np.lexsort((c, e))
-        e, c, w = e[order], c[order], w[order]
-        new = np.ones(e.size, dtype=bool)
-        new[1:] = (e[1:] != e[:-1]) | (c[1:] != c[:-1])
-        starts = np.flatnonzero(new)
-        w = np.add.reduceat(w, starts, axis=0)
-        e, c = e[starts], c[starts]
-        counts = np.bincount(e, minlength=nE)
-        offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        groups = []
-        for width in np.unique(counts[counts > 0]):
-            P = np.flatnonzero(counts == width)
-            at = offsets[P][:, None] + np.arange(width)
-            groups.append((P, c[at], np.swapaxes(w[at], 1, 2)))  # (nP,), (nP, w), (nP, k, w)
-        return groups
+        cache = getattr(problem, "_schur_coupling", None)
+        if cache is None or not (np.array_equal(cache[0], e) and np.array_equal(cache[1], c)):
+            order = np.lexsort((c, e))
+            es, cs = e[order], c[order]
+            new = np.ones(es.size, dtype=bool)
+            new[1:] = (es[1:] != es[:-1]) | (cs[1:] != cs[:-1])
+            pair = np.empty(e.size, dtype=np.intp)   # unique (point, column) of every entry
+            pair[order] = np.cumsum(new) - 1
+            starts = np.flatnonzero(new)
+            es, cs = es[starts], cs[starts]
+            counts = np.bincount(es, minlength=nE)
+            offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+            layout = []
+            for width in np.unique(counts[counts > 0]):
+                P = np.flatnonzero(counts == width)
+                at = offsets[P][:, None] + np.arange(width)
+                # Where every pair occurs once, its entry is gathered directly.
+                layout.append((P, cs[at], at if starts.size < e.size else order[at]))
+            cache = (e, c, pair if starts.size < e.size else None, starts.size, layout)
+            if problem is not None:
+                problem._schur_coupling = cache
+        _, _, pair, n_pairs, layout = cache
+        if pair is not None:  # sum the entries of repeated pairs
+            w = np.stack([np.bincount(pair, weights=w[:, j], minlength=n_pairs) for j in range(k)], axis=1)
+        return [(P, cols, np.swapaxes(w[at], 1, 2)) for P, cols, at in layout]  # (nP,), (nP, w), (nP, k, w)
 
     def _cached_ordering(self, problem: Problem, NRR) -> tuple[np.ndarray, int] | None:
         """The ordering depends only on which blocks observations touch, the
@@ -617,56 +694,55 @@ class SchurSystem:
         rank[orders[k]] = np.arange(nb)
         return np.argsort(rank[blk], kind="stable").astype(np.intp), widths[k]
 
-    def _band_index(self) -> tuple[np.ndarray, list]:
+    def _band_index(self) -> "_BandIndex":
         """Where every entry of N_RR and of each point's w×w clique sits in
-        the band storage, ``flat = |i−j|·n + min(i, j)`` in the permuted
-        order — the same for S (scattered) and for S⁻¹ (gathered). Depends
-        only on the pattern, the same in every iteration: cached with the
-        ordering.
+        the band storage, ``flat = min(i, j)·(b + 1) + |i − j|`` in the
+        permuted order — the same for S (scattered) and for S⁻¹ (gathered).
+        Depends only on the pattern, the same in every iteration: cached with
+        the ordering.
         """
         cache = self._problem_cache
         if len(cache) == 2:
-            perm, _ = self._band
-            nR = self.nR
-            # 32-bit where the band's flat size allows: these arrays hold
-            # every pair of every point's cameras.
-            itype = np.int32 if (nR + 1) * nR < 2 ** 31 else np.intp
-            pos = np.empty(nR, dtype=itype)
-            pos[perm] = np.arange(nR, dtype=itype)
+            perm, b = self._band
+            pos = np.empty(self.nR, dtype=np.intp)
+            pos[perm] = np.arange(self.nR)
             coo = self.NRR.tocoo()
             pr, pc = pos[coo.row], pos[coo.col]
-            cliques = []
-            for _, cc, _ in self.coupling:
+            shapes = [(cc.shape[0], cc.shape[1], cc.shape[1]) for _, cc, _ in self.coupling]
+            offsets = np.cumsum([0, coo.nnz] + [int(np.prod(sh)) for sh in shapes]).tolist()
+            flat = np.empty(offsets[-1], dtype=np.intp)
+            # min(i, j)·(b + 1) + |i − j| = min(i + b·j, j + b·i)
+            np.minimum(pr + b * pc, pc + b * pr, out=flat[:coo.nnz])
+            for g, (_, cc, _) in enumerate(self.coupling):
                 q = pos[cc]
-                R, C = q[:, :, None], q[:, None, :]
-                cliques.append(np.abs(R - C) * nR + np.minimum(R, C))
-            cache.append((np.abs(pr - pc) * nR + np.minimum(pr, pc), cliques))
+                A = q[:, :, None] + b * q[:, None, :]
+                np.minimum(A, np.swapaxes(A, 1, 2), out=flat[offsets[g + 1]:offsets[g + 2]].reshape(shapes[g]))
+            cache.append(_BandIndex(flat, offsets, shapes))
         return cache[2]
 
     def _reduce_band(self, NEE_inv: np.ndarray, lam: float) -> tuple[np.ndarray, list]:
         """Lower band storage of the permuted, equilibrated S, and the G_e.
 
-        N_RR and every clique are symmetric and scattered whole: each
-        off-diagonal entry lands twice on its band position, the diagonal
-        once, so the off-diagonal rows are halved afterwards (no masks).
+        N_RR and every clique ``−N_eRᵀ N_ee⁻¹ N_eR`` are symmetric and
+        scattered whole, in one pass: each off-diagonal entry lands twice on
+        its band position, the diagonal once, so the off-diagonal entries are
+        halved afterwards (no masks).
         """
         _, b = self._band
-        size = (b + 1) * self.nR
-        flatN, cliques = self._band_index()
+        index = self._band_index()
         coo = self.NRR.tocoo()
         d = 1.0 / self.dR
-        Sb = np.bincount(flatN, weights=coo.data * d[coo.row] * d[coo.col]
-                         * np.where(coo.row == coo.col, 1.0 + lam, 1.0), minlength=size)
+        weights = index.scratch
+        weights[:coo.nnz] = coo.data * d[coo.row] * d[coo.col] * np.where(coo.row == coo.col, 1.0 + lam, 1.0)
         G = []
-        for (P, cc, W), flat in zip(self.coupling, cliques):
+        for g, (P, cc, W) in enumerate(self.coupling):
             Gp = NEE_inv[P] @ W
             G.append((P, cc, Gp))
             dc = d[cc][:, None, :]
-            T = np.matmul(np.swapaxes(W * dc, 1, 2), Gp * dc)
-            Sb -= np.bincount(flat.ravel(), weights=T.ravel(), minlength=size)
-        Sb = Sb.reshape(b + 1, self.nR)
-        Sb[1:] *= 0.5
-        return Sb, G
+            np.matmul(np.swapaxes(W * -dc, 1, 2), Gp * dc, out=index.part(weights, g))
+        Sb = np.bincount(index.flat, weights=weights, minlength=(b + 1) * self.nR).reshape(self.nR, b + 1)
+        Sb[:, 1:] *= 0.5
+        return Sb.T, G  # LAPACK's lower band storage, in Fortran order
 
     def _reduce(self, NEE_inv: np.ndarray, NRR: np.ndarray) -> tuple[np.ndarray, list]:
         """S = N_RR − Σ N_eRᵀ N_ee⁻¹ N_eR, and G_e = N_ee⁻¹ N_eR per width group."""
@@ -754,8 +830,9 @@ class SchurSystem:
         positive definite, for the dense path to diagnose."""
         from scipy.linalg import cho_solve_banded, cholesky_banded
         Sb, G = self._reduce_band(NEE_inv, lam)
+        S_diag = Sb[0].copy()  # the factor overwrites Sb
         try:
-            cb = cholesky_banded(Sb, lower=True, check_finite=False)
+            cb = cholesky_banded(Sb, overwrite_ab=True, lower=True, check_finite=False)
         except np.linalg.LinAlgError:
             return False
         piv = cb[0] ** 2
@@ -764,7 +841,7 @@ class SchurSystem:
         perm, d = self._band[0], 1.0 / self.dR
         if lam == 0.0:
             self._S_diag = np.empty(self.nR)
-            self._S_diag[perm] = Sb[0]
+            self._S_diag[perm] = S_diag
             self._S_diag *= self.dR ** 2
 
         def solve(b: np.ndarray) -> np.ndarray:
@@ -776,7 +853,7 @@ class SchurSystem:
             self.condition = float(np.sqrt(piv.max() / piv.min()))
             self.eig_max, self.eig_min = float(piv.max()), float(piv.min())
         self._solve = solve
-        self._inverse = lambda: _BandQ(cb, perm, d, self._band_index()[1])
+        self._inverse = lambda: _BandQ(cb, perm, d, self._band_index())
         self._lam, self._G, self._NEE_inv, self._cov = lam, G, NEE_inv, None
         return True
 

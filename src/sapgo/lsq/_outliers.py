@@ -354,10 +354,9 @@ def _hat_schur(cov: SchurCovariance, uses, eliminated: str, n: int, m: int,
                     raise AssertionError("a member's reduced column is missing from its point's coupling")
                 A += np.einsum("cmr,crw->cmw", JR[ch], hit.astype(float))
             if getattr(cov.Q, "cliques", None) is not None:
-                Qs = cov.Q.clique(g, pos, pcs)
+                H[ch] += cov.Q.quadratic(g, pos, pcs, A)
             else:
-                Qs = _q_take(cov.Q, pcs[:, :, None], pcs[:, None, :])
-            H[ch] += A @ Qs @ np.swapaxes(A, 1, 2)
+                H[ch] += A @ _q_take(cov.Q, pcs[:, :, None], pcs[:, None, :]) @ np.swapaxes(A, 1, 2)
     return H
 
 
