@@ -86,9 +86,6 @@ class _BandIndex:
 
     def __init__(self, flat: np.ndarray, offsets: list[int], shapes: list[tuple[int, int, int]]) -> None:
         self.flat, self.offsets, self.shapes = flat, offsets, shapes
-        # Scratch for the values scattered by flat, reused in every iteration:
-        # a fresh array of this size costs more in page faults than filling it.
-        self.scratch = np.empty(flat.size)
 
     def part(self, a: np.ndarray, g: int) -> np.ndarray:
         """Coupling group g's slice of an array laid out like ``flat``, as (nP, w, w)."""
@@ -361,6 +358,21 @@ class SchurCovariance:
         return self.Q.take(*np.broadcast_arrays(r[:, :, None], r[:, None, :])) * mask
 
 
+def _member_tuples(blocks: list[tuple[np.ndarray, int]]) -> tuple[np.ndarray, np.ndarray]:
+    """Members by the tuple of blocks they touch: the tuple number of every
+    member and the first member of every tuple. ``blocks`` holds per
+    parameter set the block index of every member and the number of blocks."""
+    key, size = np.zeros(blocks[0][0].size, dtype=np.int64), 1
+    for idx, nb in blocks:
+        if size * max(nb, 1) >= 2 ** 62:   # too many combinations for one integer key
+            _, first, tuple_of = np.unique(np.stack([i for i, _ in blocks], axis=1), axis=0,
+                                           return_index=True, return_inverse=True)
+            return tuple_of.ravel(), first
+        key, size = key * max(nb, 1) + idx, size * max(nb, 1)
+    _, first, tuple_of = np.unique(key, return_index=True, return_inverse=True)
+    return tuple_of.ravel(), first
+
+
 class DenseSystem:
     """The whitened Jacobian ``J D = U S Vᵀ`` (equilibrated, QR then SVD).
 
@@ -492,8 +504,8 @@ class SchurSystem:
         r = np.empty(n_obs)
         NEE = np.zeros((nE, k, k))
         bE = np.zeros((nE, k))
-        jr, pe, pc, pw = [], [], [], []
-        row = 0
+        nrr, br, pe, pc, pw = [], [], [], [], []
+        finite, row = True, 0
         for g in problem.groups:
             n, m = g.observed.shape
             names = [s for s, _ in g.uses]
@@ -504,8 +516,7 @@ class SchurSystem:
             pred, jacs = g.model(*gathered)
             rw = np.einsum("nij,nj->ni", g.whitener, np.asarray(pred, dtype=float).reshape(n, m) - g.observed)
             r[row:row + n * m] = rw.ravel()
-            rows = row + np.arange(n * m).reshape(n, m)
-            JwE, eidx, JwR, colsR = None, None, [], []
+            JwE, eidx, JwR, colsR, blocksR = None, None, [], [], []
             for (s, idx), Jb in zip(g.uses, jacs):
                 Jw = np.matmul(g.whitener, np.asarray(Jb, dtype=float).reshape(n, m, -1))
                 if s == E:
@@ -519,23 +530,36 @@ class SchurSystem:
                                       minlength=nE * k).reshape(nE, k)
                     continue
                 u = index[s][idx]
-                cols = np.where(u >= 0, rpos[np.maximum(u, 0)], -1)
-                keep = np.broadcast_to(cols[:, None, :] >= 0, Jw.shape)
-                jr.append((np.broadcast_to(rows[:, :, None], Jw.shape)[keep],
-                           np.broadcast_to(cols[:, None, :], Jw.shape)[keep], Jw[keep]))
                 JwR.append(Jw)
-                colsR.append(cols)
-            if JwE is not None and JwR:
-                W = np.matmul(np.swapaxes(np.concatenate(JwR, axis=2), 1, 2), JwE)
-                cols = np.concatenate(colsR, axis=1)
+                colsR.append(np.where(u >= 0, rpos[np.maximum(u, 0)], -1))
+                blocksR.append((idx, problem.parameter_sets[s].values.shape[0]))
+            if JwR:
+                # N_RR and b_R: products of each member's reduced Jacobian
+                # block, summed first over members touching the same blocks
+                # (one exposure station, say), then by column pair.
+                JwR = np.concatenate(JwR, axis=2) if len(JwR) > 1 else JwR[0]   # (n, m, KR)
+                cols = np.concatenate(colsR, axis=1) if len(colsR) > 1 else colsR[0]
                 keep = cols >= 0
+                finite &= bool(np.all(np.isfinite(JwR)))
+                tuple_of, first = _member_tuples(blocksR)
+                KR = cols.shape[1]
+                prod = np.matmul(np.swapaxes(JwR, 1, 2), JwR).reshape(n, KR * KR)
+                member_sum = sparse.csr_matrix((np.ones(n), (tuple_of, np.arange(n))), shape=(first.size, n))
+                summed = (member_sum @ prod).reshape(-1, KR, KR)
+                tc = cols[first]
+                tk = tc >= 0
+                pair = tk[:, :, None] & tk[:, None, :]
+                nrr.append((np.broadcast_to(tc[:, :, None], pair.shape)[pair],
+                            np.broadcast_to(tc[:, None, :], pair.shape)[pair], summed[pair]))
+                br.append((cols[keep], np.einsum("nmk,nm->nk", JwR, rw)[keep]))
+            if JwE is not None and len(JwR):
+                W = np.matmul(np.swapaxes(JwR, 1, 2), JwE)
                 pe.append(np.broadcast_to(eidx[:, None], cols.shape)[keep])
                 pc.append(cols[keep])
                 pw.append(W[keep])
             row += n * m
         self.r, self.cost = r, float(r @ r)
-        JR = self._jacobian_R(problem, jr, (n_obs, nR))
-        self.finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(JR.data)) and np.all(np.isfinite(NEE))
+        self.finite = bool(finite and np.all(np.isfinite(r)) and np.all(np.isfinite(NEE))
                            and all(np.all(np.isfinite(w)) for w in pw))
         self.deficient = False
         if not self.finite:
@@ -544,8 +568,9 @@ class SchurSystem:
         fb, fc = np.nonzero(~freeE)
         NEE[fb, fc, fc] = 1.0
         self.NEE, self.bE = NEE, bE
-        NRR = (JR.T @ JR).tocsr()
-        self.bR = JR.T @ r
+        NRR = self._normal_RR(problem, nrr, nR)
+        self.bR = (np.bincount(np.concatenate([c for c, _ in br]), weights=np.concatenate([v for _, v in br]),
+                               minlength=nR) if br else np.zeros(nR))
         self._band = self._cached_ordering(problem, NRR) if nR > self.EIGH_LIMIT else None
         # Kept sparse for the banded factor (aerial blocks: cameras couple to
         # their neighbours only), dense otherwise.
@@ -582,24 +607,23 @@ class SchurSystem:
         self._factor(0.0, strict)
 
     @staticmethod
-    def _jacobian_R(problem: Problem, jr: list, shape: tuple[int, int]):
-        """The whitened Jacobian of the reduced unknowns as CSR, from (rows,
-        cols, values) per group and parameter set. Its structure is the same
-        in every iteration: kept on the problem while rows and cols are
-        unchanged (repeated entries stay separate; products sum them)."""
+    def _normal_RR(problem: Problem, parts: list, nR: int):
+        """N_RR as CSR (sorted, no repeats) from (row, col, value) of every
+        member's products. Its pattern is the same in every iteration: kept
+        on the problem while the (row, col) pairs are unchanged."""
         from scipy import sparse
-        if not jr:
-            return sparse.csr_matrix(shape)
-        rows, cols = np.concatenate([t[0] for t in jr]), np.concatenate([t[1] for t in jr])
-        vals = np.concatenate([t[2] for t in jr])
-        cache = getattr(problem, "_schur_jacobian", None)
-        if cache is None or not (cache[0] == shape and np.array_equal(cache[1], rows) and np.array_equal(cache[2], cols)):
-            order = np.argsort(rows, kind="stable")
-            indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=shape[0]))])
-            cache = (shape, rows, cols, order, cols[order], indptr)
-            problem._schur_jacobian = cache
-        _, _, _, order, indices, indptr = cache
-        return sparse.csr_matrix((vals[order], indices, indptr), shape=shape)
+        if not parts:
+            return sparse.csr_matrix((nR, nR))
+        key = np.concatenate([i for i, _, _ in parts]) * nR + np.concatenate([j for _, j, _ in parts])
+        vals = np.concatenate([v for _, _, v in parts])
+        cache = getattr(problem, "_schur_normal", None)
+        if cache is None or not (cache[0] == nR and np.array_equal(cache[1], key)):
+            uniq, inverse = np.unique(key, return_inverse=True)
+            indptr = np.searchsorted(uniq, np.arange(nR + 1) * nR)
+            cache = (nR, key, inverse.ravel(), uniq.size, uniq % nR, indptr)
+            problem._schur_normal = cache
+        _, _, inverse, nnz, indices, indptr = cache
+        return sparse.csr_matrix((np.bincount(inverse, weights=vals, minlength=nnz), indices, indptr), shape=(nR, nR))
 
     @staticmethod
     def _couple(pe, pc, pw, nE: int, k: int, problem: Problem | None = None) -> list:
@@ -710,7 +734,9 @@ class SchurSystem:
             pr, pc = pos[coo.row], pos[coo.col]
             shapes = [(cc.shape[0], cc.shape[1], cc.shape[1]) for _, cc, _ in self.coupling]
             offsets = np.cumsum([0, coo.nnz] + [int(np.prod(sh)) for sh in shapes]).tolist()
-            flat = np.empty(offsets[-1], dtype=np.intp)
+            # 32-bit where the band allows: this holds every pair of every
+            # point's cameras.
+            flat = np.empty(offsets[-1], dtype=np.int32 if (b + 1) * self.nR < 2 ** 31 else np.intp)
             # min(i, j)·(b + 1) + |i − j| = min(i + b·j, j + b·i)
             np.minimum(pr + b * pc, pc + b * pr, out=flat[:coo.nnz])
             for g, (_, cc, _) in enumerate(self.coupling):
@@ -724,23 +750,30 @@ class SchurSystem:
         """Lower band storage of the permuted, equilibrated S, and the G_e.
 
         N_RR and every clique ``−N_eRᵀ N_ee⁻¹ N_eR`` are symmetric and
-        scattered whole, in one pass: each off-diagonal entry lands twice on
-        its band position, the diagonal once, so the off-diagonal entries are
-        halved afterwards (no masks).
+        scattered whole: each off-diagonal entry lands twice on its band
+        position, the diagonal once, so the off-diagonal entries are halved
+        afterwards (no masks).
         """
         _, b = self._band
         index = self._band_index()
         coo = self.NRR.tocoo()
         d = 1.0 / self.dR
-        weights = index.scratch
-        weights[:coo.nnz] = coo.data * d[coo.row] * d[coo.col] * np.where(coo.row == coo.col, 1.0 + lam, 1.0)
+        Sb = np.zeros((b + 1) * self.nR)
+        np.add.at(Sb, index.flat[:coo.nnz], coo.data * d[coo.row] * d[coo.col]
+                  * np.where(coo.row == coo.col, 1.0 + lam, 1.0))
         G = []
         for g, (P, cc, W) in enumerate(self.coupling):
             Gp = NEE_inv[P] @ W
             G.append((P, cc, Gp))
-            dc = d[cc][:, None, :]
-            np.matmul(np.swapaxes(W * -dc, 1, 2), Gp * dc, out=index.part(weights, g))
-        Sb = np.bincount(index.flat, weights=weights, minlength=(b + 1) * self.nR).reshape(self.nR, b + 1)
+            flat = index.part(index.flat, g)
+            # Chunks of about 2¹⁸ clique entries stay in cache (np.add.at is
+            # as fast as np.bincount here and needs no index-sized temporaries).
+            per = max(1, 2 ** 18 // cc.shape[1] ** 2)
+            for i in range(0, P.size, per):
+                dc = d[cc[i:i + per]][:, None, :]
+                T = np.matmul(np.swapaxes(W[i:i + per] * -dc, 1, 2), Gp[i:i + per] * dc)
+                np.add.at(Sb, flat[i:i + per].ravel(), T.ravel())
+        Sb = Sb.reshape(self.nR, b + 1)
         Sb[:, 1:] *= 0.5
         return Sb.T, G  # LAPACK's lower band storage, in Fortran order
 
