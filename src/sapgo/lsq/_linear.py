@@ -568,7 +568,7 @@ class SchurSystem:
         fb, fc = np.nonzero(~freeE)
         NEE[fb, fc, fc] = 1.0
         self.NEE, self.bE = NEE, bE
-        NRR = self._normal_RR(problem, nrr, nR)
+        NRR = self._normal_RR(nrr, nR)
         self.bR = (np.bincount(np.concatenate([c for c, _ in br]), weights=np.concatenate([v for _, v in br]),
                                minlength=nR) if br else np.zeros(nR))
         self._band = self._cached_ordering(problem, NRR) if nR > self.EIGH_LIMIT else None
@@ -607,23 +607,16 @@ class SchurSystem:
         self._factor(0.0, strict)
 
     @staticmethod
-    def _normal_RR(problem: Problem, parts: list, nR: int):
-        """N_RR as CSR (sorted, no repeats) from (row, col, value) of every
-        member's products. Its pattern is the same in every iteration: kept
-        on the problem while the (row, col) pairs are unchanged."""
+    def _normal_RR(parts: list, nR: int):
+        """N_RR as CSR (sorted, no repeats) from (row, col, value) parts,
+        repeated pairs summed."""
         from scipy import sparse
         if not parts:
             return sparse.csr_matrix((nR, nR))
         key = np.concatenate([i for i, _, _ in parts]) * nR + np.concatenate([j for _, j, _ in parts])
-        vals = np.concatenate([v for _, _, v in parts])
-        cache = getattr(problem, "_schur_normal", None)
-        if cache is None or not (cache[0] == nR and np.array_equal(cache[1], key)):
-            uniq, inverse = np.unique(key, return_inverse=True)
-            indptr = np.searchsorted(uniq, np.arange(nR + 1) * nR)
-            cache = (nR, key, inverse.ravel(), uniq.size, uniq % nR, indptr)
-            problem._schur_normal = cache
-        _, _, inverse, nnz, indices, indptr = cache
-        return sparse.csr_matrix((np.bincount(inverse, weights=vals, minlength=nnz), indices, indptr), shape=(nR, nR))
+        uniq, inverse = np.unique(key, return_inverse=True)
+        data = np.bincount(inverse.ravel(), weights=np.concatenate([v for _, _, v in parts]), minlength=uniq.size)
+        return sparse.csr_matrix((data, uniq % nR, np.searchsorted(uniq, np.arange(nR + 1) * nR)), shape=(nR, nR))
 
     @staticmethod
     def _couple(pe, pc, pw, nE: int, k: int, problem: Problem | None = None) -> list:

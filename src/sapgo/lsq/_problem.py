@@ -142,17 +142,22 @@ def whitener(cov: np.ndarray, what: str = "covariance", ids: Sequence[str] | Non
     scale = np.abs(np.diagonal(cov, axis1=1, axis2=2)).max(axis=1, initial=0.0)
     with np.errstate(invalid="ignore"):
         asym = ~(np.abs(cov - np.swapaxes(cov, 1, 2)).reshape(n, -1).max(axis=1, initial=0.0) <= 1e-10 * scale)
-    # The Cholesky of a stack fails as a whole; find the culprit with eigvalsh.
-    eig = np.full((n, m), np.nan)
-    eig[~bad] = np.linalg.eigvalsh(cov[~bad])
-    notpd = bad | asym | ~(eig.min(axis=1) > 0.0)
-    if np.any(notpd):
-        i = int(np.flatnonzero(notpd)[0])
+    L = None
+    if not (bad.any() or asym.any()):
+        try:
+            L = np.linalg.cholesky(0.5 * (cov + np.swapaxes(cov, 1, 2)))
+        except np.linalg.LinAlgError:
+            pass
+    if L is None:
+        # The Cholesky of a stack fails as a whole; find the culprit with eigvalsh.
+        eig = np.full((n, m), np.nan)
+        eig[~bad] = np.linalg.eigvalsh(cov[~bad])
+        notpd = bad | asym | ~(eig.min(axis=1) > 0.0)
+        i = int(np.flatnonzero(notpd)[0]) if notpd.any() else int(np.argmin(eig.min(axis=1)))
         label = ids[i] if ids is not None else str(i)
         why = ("has non-finite entries" if bad[i] else "is not symmetric" if asym[i]
                else f"is not positive definite (smallest eigenvalue {eig[i].min():.3g})")
         raise InputError(f"{what}: the covariance of '{label}' {why}")
-    L = np.linalg.cholesky(0.5 * (cov + np.swapaxes(cov, 1, 2)))
     eye = np.broadcast_to(np.eye(m), cov.shape)
     return np.linalg.solve(L, eye)
 
