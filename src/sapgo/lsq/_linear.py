@@ -81,15 +81,31 @@ class _DenseQ:
 
 
 class _BandIndex:
-    """Flat band positions of N_RR's entries, then of every coupling group's
-    cliques (nP, w, w), in one array: S is scattered in one pass."""
+    """Band positions in the permuted order, column-major band storage:
+    entry (i, j) at ``min(i, j)·(b + 1) + |i − j| = min(i + b·j, j + b·i)``.
 
-    def __init__(self, flat: np.ndarray, offsets: list[int], shapes: list[tuple[int, int, int]]) -> None:
-        self.flat, self.offsets, self.shapes = flat, offsets, shapes
+    The positions of a point's w×w clique are computed chunk by chunk where
+    they are used (cheaper in cache than reading them back from an index of
+    every clique entry, and that index would outweigh the band itself).
+    """
 
-    def part(self, a: np.ndarray, g: int) -> np.ndarray:
-        """Coupling group g's slice of an array laid out like ``flat``, as (nP, w, w)."""
-        return a[self.offsets[g + 1]:self.offsets[g + 2]].reshape(self.shapes[g])
+    def __init__(self, perm: np.ndarray, b: int) -> None:
+        # 32-bit where the band's flat size allows.
+        itype = np.int32 if (b + 1) * perm.size < 2 ** 31 else np.intp
+        self.pos = np.empty(perm.size, dtype=itype)
+        self.pos[perm] = np.arange(perm.size, dtype=itype)
+        self.b = itype(b)
+
+    def of(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Flat positions of entries (rows, cols) (reduced indices, any shape)."""
+        i, j = self.pos[rows], self.pos[cols]
+        return np.minimum(i + self.b * j, j + self.b * i)
+
+    def cliques(self, cols: np.ndarray) -> np.ndarray:
+        """Flat positions of the cliques of ``cols`` (n, w), shape (n, w, w)."""
+        q = self.pos[cols]
+        A = q[:, :, None] + self.b * q[:, None, :]
+        return np.minimum(A, np.swapaxes(A, 1, 2))
 
 
 class _BandQ:
@@ -103,9 +119,9 @@ class _BandQ:
     ``min(i, j)·(b + 1) + |i − j|``.
     """
 
-    def __init__(self, cb: np.ndarray, perm: np.ndarray, d: np.ndarray, cliques: _BandIndex | None = None) -> None:
+    def __init__(self, cb: np.ndarray, perm: np.ndarray, d: np.ndarray, index: _BandIndex) -> None:
         from scipy.linalg import cho_solve_banded
-        self.perm, self.d, self.cliques = perm, d, cliques
+        self.perm, self.d, self.index = perm, d, index
         self.pos = np.empty_like(perm)
         self.pos[perm] = np.arange(perm.size)
         self.shape = (perm.size, perm.size)
@@ -123,14 +139,11 @@ class _BandQ:
     def diag(self) -> np.ndarray:
         return self.zc[self.pos, 0] * self.d ** 2
 
-    def quadratic(self, g: int, rows: np.ndarray, cols: np.ndarray, G: np.ndarray) -> np.ndarray:
-        """``G Q Gᵀ`` per row, for rows ``rows`` of coupling group ``g`` whose
-        reduced columns are ``cols`` (n, w) and ``G`` (n, k, w) — Q among the
-        columns by one gather through the cached band index, the
-        equilibration folded into G."""
-        index = self.cliques.part(self.cliques.flat, g)
-        contiguous = rows.size and rows[-1] - rows[0] + 1 == rows.size and np.all(np.diff(rows) == 1)
-        Z = self.zc.reshape(-1)[index[rows[0]:rows[-1] + 1] if contiguous else index[rows]]
+    def quadratic(self, cols: np.ndarray, G: np.ndarray) -> np.ndarray:
+        """``G Q Gᵀ`` per row, for rows whose reduced columns are ``cols``
+        (n, w) and ``G`` (n, k, w) — Q among the columns by one gather from
+        the band, the equilibration folded into G."""
+        Z = self.zc.reshape(-1)[self.index.cliques(cols)]
         Gd = G * self.d[cols][:, None, :]
         return (Gd @ Z) @ np.swapaxes(Gd, 1, 2)
 
@@ -295,7 +308,7 @@ class SchurCovariance:
         """``N_ee⁻¹ + G_e Q G_eᵀ`` for the given points, shape (n, k, k)."""
         out = self.NEE_inv[points].copy()
         g_of = self.group_of[points]
-        banded = getattr(self.Q, "cliques", None) is not None
+        banded = isinstance(self.Q, _BandQ)
         for g, (P, pc, G) in enumerate(self.coupling):
             sel = np.flatnonzero(g_of == g)
             # Chunks of about 2²⁰ clique entries: bounded memory, cache-sized.
@@ -304,7 +317,7 @@ class SchurCovariance:
                 chunk = sel[start:start + per]
                 pos = self.pos_in[points[chunk]]
                 if banded:
-                    out[chunk] += self.Q.quadratic(g, pos, pc[pos], G[pos])
+                    out[chunk] += self.Q.quadratic(pc[pos], G[pos])
                 else:
                     cc = pc[pos]
                     Gp = G[pos]
@@ -711,32 +724,11 @@ class SchurSystem:
         rank[orders[k]] = np.arange(nb)
         return np.argsort(rank[blk], kind="stable").astype(np.intp), widths[k]
 
-    def _band_index(self) -> "_BandIndex":
-        """Where every entry of N_RR and of each point's w×w clique sits in
-        the band storage, ``flat = min(i, j)·(b + 1) + |i − j|`` in the
-        permuted order — the same for S (scattered) and for S⁻¹ (gathered).
-        Depends only on the pattern, the same in every iteration: cached with
-        the ordering.
-        """
+    def _band_index(self) -> _BandIndex:
+        """Band positions in the permuted order; cached with the ordering."""
         cache = self._problem_cache
         if len(cache) == 2:
-            perm, b = self._band
-            pos = np.empty(self.nR, dtype=np.intp)
-            pos[perm] = np.arange(self.nR)
-            coo = self.NRR.tocoo()
-            pr, pc = pos[coo.row], pos[coo.col]
-            shapes = [(cc.shape[0], cc.shape[1], cc.shape[1]) for _, cc, _ in self.coupling]
-            offsets = np.cumsum([0, coo.nnz] + [int(np.prod(sh)) for sh in shapes]).tolist()
-            # 32-bit where the band allows: this holds every pair of every
-            # point's cameras.
-            flat = np.empty(offsets[-1], dtype=np.int32 if (b + 1) * self.nR < 2 ** 31 else np.intp)
-            # min(i, j)·(b + 1) + |i − j| = min(i + b·j, j + b·i)
-            np.minimum(pr + b * pc, pc + b * pr, out=flat[:coo.nnz])
-            for g, (_, cc, _) in enumerate(self.coupling):
-                q = pos[cc]
-                A = q[:, :, None] + b * q[:, None, :]
-                np.minimum(A, np.swapaxes(A, 1, 2), out=flat[offsets[g + 1]:offsets[g + 2]].reshape(shapes[g]))
-            cache.append(_BandIndex(flat, offsets, shapes))
+            cache.append(_BandIndex(*self._band))
         return cache[2]
 
     def _reduce_band(self, NEE_inv: np.ndarray, lam: float) -> tuple[np.ndarray, list]:
@@ -752,20 +744,20 @@ class SchurSystem:
         coo = self.NRR.tocoo()
         d = 1.0 / self.dR
         Sb = np.zeros((b + 1) * self.nR)
-        np.add.at(Sb, index.flat[:coo.nnz], coo.data * d[coo.row] * d[coo.col]
+        np.add.at(Sb, index.of(coo.row, coo.col), coo.data * d[coo.row] * d[coo.col]
                   * np.where(coo.row == coo.col, 1.0 + lam, 1.0))
         G = []
-        for g, (P, cc, W) in enumerate(self.coupling):
+        for P, cc, W in self.coupling:
             Gp = NEE_inv[P] @ W
             G.append((P, cc, Gp))
-            flat = index.part(index.flat, g)
             # Chunks of about 2¹⁸ clique entries stay in cache (np.add.at is
             # as fast as np.bincount here and needs no index-sized temporaries).
             per = max(1, 2 ** 18 // cc.shape[1] ** 2)
             for i in range(0, P.size, per):
-                dc = d[cc[i:i + per]][:, None, :]
+                c = cc[i:i + per]
+                dc = d[c][:, None, :]
                 T = np.matmul(np.swapaxes(W[i:i + per] * -dc, 1, 2), Gp[i:i + per] * dc)
-                np.add.at(Sb, flat[i:i + per].ravel(), T.ravel())
+                np.add.at(Sb, index.cliques(c).ravel(), T.ravel())
         Sb = Sb.reshape(self.nR, b + 1)
         Sb[:, 1:] *= 0.5
         return Sb.T, G  # LAPACK's lower band storage, in Fortran order

@@ -353,8 +353,8 @@ def _hat_schur(cov: SchurCovariance, uses, eliminated: str, n: int, m: int,
                 if not ok.all():
                     raise AssertionError("a member's reduced column is missing from its point's coupling")
                 A += np.einsum("cmr,crw->cmw", JR[ch], hit.astype(float))
-            if getattr(cov.Q, "cliques", None) is not None:
-                H[ch] += cov.Q.quadratic(g, pos, pcs, A)
+            if hasattr(cov.Q, "quadratic"):
+                H[ch] += cov.Q.quadratic(pcs, A)
             else:
                 H[ch] += A @ _q_take(cov.Q, pcs[:, :, None], pcs[:, None, :]) @ np.swapaxes(A, 1, 2)
     return H
