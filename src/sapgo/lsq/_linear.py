@@ -371,6 +371,19 @@ class SchurCovariance:
         return self.Q.take(*np.broadcast_arrays(r[:, :, None], r[:, None, :])) * mask
 
 
+def _gram(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``Aᵀ B`` per member, A (n, m, p) and B (n, m, q) → (n, p, q). For the
+    few rows of one observation (m ≤ 4) a sum of outer products: NumPy's
+    stacked matmul costs several times more on such small matrices."""
+    m = A.shape[1]
+    if m > 4:
+        return np.matmul(np.swapaxes(A, 1, 2), B)
+    out = A[:, 0, :, None] * B[:, 0, None, :]
+    for i in range(1, m):
+        out += A[:, i, :, None] * B[:, i, None, :]
+    return out
+
+
 def _member_tuples(blocks: list[tuple[np.ndarray, int]]) -> tuple[np.ndarray, np.ndarray]:
     """Members by the tuple of blocks they touch: the tuple number of every
     member and the first member of every tuple. ``blocks`` holds per
@@ -537,12 +550,14 @@ class SchurSystem:
                     # Summed over the members of each point (bincount: np.add.at is slow).
                     at = (idx * k)[:, None] + np.arange(k)
                     NEE += np.bincount(((at * k)[:, :, None] + np.arange(k)).ravel(),
-                                       weights=np.matmul(np.swapaxes(JwE, 1, 2), JwE).ravel(),
+                                       weights=_gram(JwE, JwE).ravel(),
                                        minlength=nE * k * k).reshape(nE, k, k)
                     bE += np.bincount(at.ravel(), weights=np.einsum("nmk,nm->nk", JwE, rw).ravel(),
                                       minlength=nE * k).reshape(nE, k)
                     continue
                 u = index[s][idx]
+                if not np.any(u >= 0):   # a set held fixed (the interior orientation, say)
+                    continue
                 JwR.append(Jw)
                 colsR.append(np.where(u >= 0, rpos[np.maximum(u, 0)], -1))
                 blocksR.append((idx, problem.parameter_sets[s].values.shape[0]))
@@ -556,7 +571,7 @@ class SchurSystem:
                 finite &= bool(np.all(np.isfinite(JwR)))
                 tuple_of, first = _member_tuples(blocksR)
                 KR = cols.shape[1]
-                prod = np.matmul(np.swapaxes(JwR, 1, 2), JwR).reshape(n, KR * KR)
+                prod = _gram(JwR, JwR).reshape(n, KR * KR)
                 member_sum = sparse.csr_matrix((np.ones(n), (tuple_of, np.arange(n))), shape=(first.size, n))
                 summed = (member_sum @ prod).reshape(-1, KR, KR)
                 tc = cols[first]
@@ -566,7 +581,7 @@ class SchurSystem:
                             np.broadcast_to(tc[:, None, :], pair.shape)[pair], summed[pair]))
                 br.append((cols[keep], np.einsum("nmk,nm->nk", JwR, rw)[keep]))
             if JwE is not None and len(JwR):
-                W = np.matmul(np.swapaxes(JwR, 1, 2), JwE)
+                W = _gram(JwR, JwE)
                 pe.append(np.broadcast_to(eidx[:, None], cols.shape)[keep])
                 pc.append(cols[keep])
                 pw.append(W[keep])
