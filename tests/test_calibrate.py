@@ -135,9 +135,11 @@ def test_error_free_data_recover_the_truth(distortion):
         np.testing.assert_allclose(r.parameters[:3], truth[:3], rtol=0, atol=1e-12)
         np.testing.assert_allclose(r.parameters, truth, rtol=1e-8, atol=1e-11)
         np.testing.assert_allclose(r.reseau, xy, atol=1e-13)
-    # Brown's reduction and the dense solver agree (a priori: σ0 is zero here).
+    # Brown's reduction and the dense solver agree (a priori: σ0 is zero here),
+    # an order better than either matches the truth (the σ0 rule stops both
+    # after two iterations, ~1e-9 from it; threaded BLAS rounds differently).
     a, b = results
-    np.testing.assert_allclose(a.parameters, b.parameters, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(a.parameters, b.parameters, rtol=1e-9, atol=1e-14)
     np.testing.assert_allclose(a.std_apriori, b.std_apriori, rtol=1e-8)
 
 

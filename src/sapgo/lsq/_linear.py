@@ -530,7 +530,7 @@ class SchurSystem:
         r = np.empty(n_obs)
         NEE = np.zeros((nE, k, k))
         bE = np.zeros((nE, k))
-        nrr, br, pe, pc, pw = [], [], [], [], []
+        nrr, br, coupled = [], [], []
         finite, row = True, 0
         for g in problem.groups:
             n, m = g.observed.shape
@@ -581,18 +581,15 @@ class SchurSystem:
                             np.broadcast_to(tc[:, None, :], pair.shape)[pair], summed[pair]))
                 br.append((cols[keep], np.einsum("nmk,nm->nk", JwR, rw)[keep]))
             if JwE is not None and len(JwR):
-                W = _gram(JwR, JwE)
-                pe.append(np.broadcast_to(eidx[:, None], cols.shape)[keep])
-                pc.append(cols[keep])
-                pw.append(W[keep])
+                coupled.append((eidx, cols, _gram(JwR, JwE)))   # N_eR per member, (n, KR, k)
             row += n * m
         self.r, self.cost = r, float(r @ r)
         self.finite = bool(finite and np.all(np.isfinite(r)) and np.all(np.isfinite(NEE))
-                           and all(np.all(np.isfinite(w)) for w in pw))
+                           and all(np.all(np.isfinite(w)) for _, _, w in coupled))
         self.deficient = False
         if not self.finite:
             return
-        self.coupling = self._couple(pe, pc, pw, nE, k, problem)
+        self.coupling = self._couple(coupled, nE, k, problem, (rpos, freeE))
         fb, fc = np.nonzero(~freeE)
         NEE[fb, fc, fc] = 1.0
         self.NEE, self.bE = NEE, bE
@@ -647,25 +644,39 @@ class SchurSystem:
         return sparse.csr_matrix((data, uniq % nR, np.searchsorted(uniq, np.arange(nR + 1) * nR)), shape=(nR, nR))
 
     @staticmethod
-    def _couple(pe, pc, pw, nE: int, k: int, problem: Problem | None = None) -> list:
+    def _couple(parts: list, nE: int, k: int, problem: Problem | None = None, layout_of: tuple = ()) -> list:
         """N_ER per point, grouped by the number of reduced columns it couples to.
 
-        The grouping depends only on which points and columns observations
-        couple, the same in every iteration: kept on the problem and reused
-        while the (point, column) pairs are unchanged.
+        ``parts`` holds per observation group the point of every member, its
+        reduced columns (n, KR; −1 fixed) and N_eR of the member (n, KR, k).
+        Which points and columns are coupled depends only on the groups and
+        on which unknowns are free (``layout_of``), the same in every
+        iteration: the grouping is kept on the problem and each iteration
+        only gathers (and, where a point meets a column twice, sums) values.
         """
-        if not pe:
+        if not parts:
             return []
-        e, c, w = np.concatenate(pe), np.concatenate(pc), np.concatenate(pw)
+        key = (tuple(id(g) for g in problem.groups) if problem is not None else None, nE,
+               tuple(hash(a.tobytes()) for a in layout_of),
+               tuple((e.shape, hash(e.tobytes()), c.shape, hash(c.tobytes())) for e, c, _ in parts))
         cache = getattr(problem, "_schur_coupling", None)
-        if cache is None or not (np.array_equal(cache[0], e) and np.array_equal(cache[1], c)):
+        if cache is None or cache[0] != key or problem is None:
+            es, cs, raw, offset = [], [], [], 0
+            for e, c, _ in parts:
+                keep = c >= 0
+                es.append(np.broadcast_to(e[:, None], c.shape)[keep])
+                cs.append(c[keep])
+                raw.append(offset + np.flatnonzero(keep.ravel()))   # row in the stacked N_eR
+                offset += c.size
+            e, c, raw = np.concatenate(es), np.concatenate(cs), np.concatenate(raw)
             order = np.lexsort((c, e))
             es, cs = e[order], c[order]
             new = np.ones(es.size, dtype=bool)
             new[1:] = (es[1:] != es[:-1]) | (cs[1:] != cs[:-1])
+            starts = np.flatnonzero(new)
+            repeated = starts.size < e.size
             pair = np.empty(e.size, dtype=np.intp)   # unique (point, column) of every entry
             pair[order] = np.cumsum(new) - 1
-            starts = np.flatnonzero(new)
             es, cs = es[starts], cs[starts]
             counts = np.bincount(es, minlength=nE)
             offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
@@ -673,13 +684,16 @@ class SchurSystem:
             for width in np.unique(counts[counts > 0]):
                 P = np.flatnonzero(counts == width)
                 at = offsets[P][:, None] + np.arange(width)
-                # Where every pair occurs once, its entry is gathered directly.
-                layout.append((P, cs[at], at if starts.size < e.size else order[at]))
-            cache = (e, c, pair if starts.size < e.size else None, starts.size, layout)
+                # Where every pair occurs once, its row is gathered directly.
+                layout.append((P, cs[at], at if repeated else raw[order[at]]))
+            cache = (key, (raw, pair, starts.size) if repeated else None, layout)
             if problem is not None:
                 problem._schur_coupling = cache
-        _, _, pair, n_pairs, layout = cache
-        if pair is not None:  # sum the entries of repeated pairs
+        _, repeated, layout = cache
+        w = np.concatenate([W.reshape(-1, k) for _, _, W in parts]) if len(parts) > 1 else parts[0][2].reshape(-1, k)
+        if repeated is not None:  # sum the rows of repeated pairs
+            raw, pair, n_pairs = repeated
+            w = w[raw]
             w = np.stack([np.bincount(pair, weights=w[:, j], minlength=n_pairs) for j in range(k)], axis=1)
         return [(P, cols, np.swapaxes(w[at], 1, 2)) for P, cols, at in layout]  # (nP,), (nP, w), (nP, k, w)
 
