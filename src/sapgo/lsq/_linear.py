@@ -84,9 +84,10 @@ class _BandIndex:
     """Band positions in the permuted order, column-major band storage:
     entry (i, j) at ``min(i, j)·(b + 1) + |i − j| = min(i + b·j, j + b·i)``.
 
-    The positions of a point's w×w clique are computed chunk by chunk where
-    they are used (cheaper in cache than reading them back from an index of
-    every clique entry, and that index would outweigh the band itself).
+    The positions of the lower triangle of every point's clique, scattered
+    into S in every iteration, are kept per coupling group; those of whole
+    cliques, gathered once for the point covariances, are computed where
+    they are used.
     """
 
     def __init__(self, perm: np.ndarray, b: int) -> None:
@@ -95,6 +96,24 @@ class _BandIndex:
         self.pos = np.empty(perm.size, dtype=itype)
         self.pos[perm] = np.arange(perm.size, dtype=itype)
         self.b = itype(b)
+        self._lower: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def lower(self, g: int, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Band positions of the lower triangle (i ≥ j) of the cliques of
+        coupling group g, whose columns are ``cols`` (n, w): shape (n, t),
+        and the triangle's positions in the flattened w×w clique, shape (t,).
+        Computed once, in cache-sized chunks."""
+        if g not in self._lower:
+            n, w = cols.shape
+            i, j = np.tril_indices(w)
+            out = np.empty((n, i.size), dtype=self.pos.dtype)
+            per = max(1, 2 ** 18 // w ** 2)
+            for s in range(0, n, per):
+                q = self.pos[cols[s:s + per]]
+                a, c = q[:, i], q[:, j]
+                np.minimum(a + self.b * c, c + self.b * a, out=out[s:s + per])
+            self._lower[g] = (out, (i * w + j).astype(np.intp))
+        return self._lower[g]
 
     def of(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Flat positions of entries (rows, cols) (reduced indices, any shape)."""
@@ -372,16 +391,10 @@ class SchurCovariance:
 
 
 def _gram(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``Aᵀ B`` per member, A (n, m, p) and B (n, m, q) → (n, p, q). For the
-    few rows of one observation (m ≤ 4) a sum of outer products: NumPy's
-    stacked matmul costs several times more on such small matrices."""
-    m = A.shape[1]
-    if m > 4:
-        return np.matmul(np.swapaxes(A, 1, 2), B)
-    out = A[:, 0, :, None] * B[:, 0, None, :]
-    for i in range(1, m):
-        out += A[:, i, :, None] * B[:, i, None, :]
-    return out
+    """``Aᵀ B`` per member, A (n, m, p) and B (n, m, q) → (n, p, q). Aᵀ is
+    made contiguous first: NumPy's stacked matmul on the transposed view of
+    such small matrices costs several times more than the copy."""
+    return np.matmul(np.ascontiguousarray(np.swapaxes(A, 1, 2)), B)
 
 
 def _member_tuples(blocks: list[tuple[np.ndarray, int]]) -> tuple[np.ndarray, np.ndarray]:
@@ -763,33 +776,30 @@ class SchurSystem:
     def _reduce_band(self, NEE_inv: np.ndarray, lam: float) -> tuple[np.ndarray, list]:
         """Lower band storage of the permuted, equilibrated S, and the G_e.
 
-        N_RR and every clique ``−N_eRᵀ N_ee⁻¹ N_eR`` are symmetric and
-        scattered whole: each off-diagonal entry lands twice on its band
-        position, the diagonal once, so the off-diagonal entries are halved
-        afterwards (no masks).
+        N_RR and every clique ``−N_eRᵀ N_ee⁻¹ N_eR`` are symmetric: only
+        their lower triangles are scattered.
         """
         _, b = self._band
         index = self._band_index()
         coo = self.NRR.tocoo()
         d = 1.0 / self.dR
         Sb = np.zeros((b + 1) * self.nR)
-        np.add.at(Sb, index.of(coo.row, coo.col), coo.data * d[coo.row] * d[coo.col]
-                  * np.where(coo.row == coo.col, 1.0 + lam, 1.0))
+        low = coo.row >= coo.col
+        r, c = coo.row[low], coo.col[low]
+        np.add.at(Sb, index.of(r, c), coo.data[low] * d[r] * d[c] * np.where(r == c, 1.0 + lam, 1.0))
         G = []
-        for P, cc, W in self.coupling:
+        for g, (P, cc, W) in enumerate(self.coupling):
             Gp = NEE_inv[P] @ W
             G.append((P, cc, Gp))
+            flat, tri = index.lower(g, cc)
             # Chunks of about 2¹⁸ clique entries stay in cache (np.add.at is
             # as fast as np.bincount here and needs no index-sized temporaries).
             per = max(1, 2 ** 18 // cc.shape[1] ** 2)
             for i in range(0, P.size, per):
-                c = cc[i:i + per]
-                dc = d[c][:, None, :]
+                dc = d[cc[i:i + per]][:, None, :]
                 T = np.matmul(np.swapaxes(W[i:i + per] * -dc, 1, 2), Gp[i:i + per] * dc)
-                np.add.at(Sb, index.cliques(c).ravel(), T.ravel())
-        Sb = Sb.reshape(self.nR, b + 1)
-        Sb[:, 1:] *= 0.5
-        return Sb.T, G  # LAPACK's lower band storage, in Fortran order
+                np.add.at(Sb, flat[i:i + per].ravel(), T.reshape(T.shape[0], -1)[:, tri].ravel())
+        return Sb.reshape(self.nR, b + 1).T, G  # LAPACK's lower band storage, in Fortran order
 
     def _reduce(self, NEE_inv: np.ndarray, NRR: np.ndarray) -> tuple[np.ndarray, list]:
         """S = N_RR − Σ N_eRᵀ N_ee⁻¹ N_eR, and G_e = N_ee⁻¹ N_eR per width group."""
