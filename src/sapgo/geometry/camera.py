@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rotation import rotation_matrix_derivatives
+from .rotation import rotation_matrix_and_phi_derivative
 
 
 def collinearity(station: np.ndarray, point: np.ndarray, interior: np.ndarray
@@ -42,7 +42,7 @@ def collinearity(station: np.ndarray, point: np.ndarray, interior: np.ndarray
     J_point : ndarray, shape (n, 2, 3)
     J_interior : ndarray, shape (n, 2, 3)
     """
-    M, dM = rotation_matrix_derivatives(station[:, 3], station[:, 4], station[:, 5])
+    M, dMp = rotation_matrix_and_phi_derivative(station[:, 3], station[:, 4], station[:, 5])
     n = len(station)
     d = point - station[:, :3]
     c = np.einsum("nji,nj->ni", M, d)                      # Mᵀ d
@@ -52,7 +52,7 @@ def collinearity(station: np.ndarray, point: np.ndarray, interior: np.ndarray
     dc[:, 0, 0] = 0.0
     dc[:, 1, 0] = -c[:, 2]
     dc[:, 2, 0] = c[:, 1]
-    dc[:, :, 1] = np.einsum("nji,nj->ni", dM[:, 1], d)
+    dc[:, :, 1] = np.einsum("nji,nj->ni", dMp, d)
     dc[:, :, 2] = M[:, 1, :] * d[:, :1] - M[:, 0, :] * d[:, 1:2]
     f = interior[:, 2]
     u, v, w = c[:, 0], c[:, 1], c[:, 2]

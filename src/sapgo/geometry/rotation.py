@@ -46,23 +46,19 @@ def rotation_matrix(omega, phi, kappa) -> np.ndarray:
     return R3 @ R2 @ R1
 
 
-def rotation_matrix_derivatives(omega, phi, kappa) -> tuple[np.ndarray, np.ndarray]:
-    """M and its partial derivatives.
+def rotation_matrix_and_phi_derivative(omega, phi, kappa) -> tuple[np.ndarray, np.ndarray]:
+    """M and ∂M/∂φ, element by element from Eq. (4.1), shapes (..., 3, 3).
 
-    Returns
-    -------
-    M : ndarray, shape (..., 3, 3)
-    dM : ndarray, shape (..., 3, 3, 3)
-        ``dM[..., a, :, :] = ∂M/∂(ω, φ, κ)[a]``.
+    ∂M/∂ω and ∂M/∂κ are M with columns or rows permuted (see
+    :func:`rotation_matrix_derivatives`); the collinearity hot path, per
+    observation, forms their products with M directly.
     """
-    # Element by element from Eq. (4.1): per observation in the collinearity
-    # hot path, where products of stacked 3×3 matrices cost ten times more.
     omega, phi, kappa = np.broadcast_arrays(*np.asarray([omega, phi, kappa], dtype=float))
     co, so = np.cos(omega), np.sin(omega)
     cp, sp = np.cos(phi), np.sin(phi)
     ck, sk = np.cos(kappa), np.sin(kappa)
     M = np.empty(omega.shape + (3, 3))
-    dM = np.empty(omega.shape + (3, 3, 3))
+    dMp = np.empty(omega.shape + (3, 3))
     spck, spsk = sp * ck, sp * sk
     M[..., 0, 0] = cp * ck
     M[..., 0, 1] = co * sk + so * spck
@@ -73,23 +69,38 @@ def rotation_matrix_derivatives(omega, phi, kappa) -> tuple[np.ndarray, np.ndarr
     M[..., 2, 0] = sp
     M[..., 2, 1] = -so * cp
     M[..., 2, 2] = co * cp
+    cpck, cpsk = cp * ck, cp * sk
+    dMp[..., 0, 0] = -spck
+    dMp[..., 0, 1] = so * cpck
+    dMp[..., 0, 2] = -co * cpck
+    dMp[..., 1, 0] = spsk
+    dMp[..., 1, 1] = -so * cpsk
+    dMp[..., 1, 2] = co * cpsk
+    dMp[..., 2, 0] = cp
+    dMp[..., 2, 1] = so * sp
+    dMp[..., 2, 2] = -co * sp
+    return M, dMp
+
+
+def rotation_matrix_derivatives(omega, phi, kappa) -> tuple[np.ndarray, np.ndarray]:
+    """M and its partial derivatives.
+
+    Returns
+    -------
+    M : ndarray, shape (..., 3, 3)
+    dM : ndarray, shape (..., 3, 3, 3)
+        ``dM[..., a, :, :] = ∂M/∂(ω, φ, κ)[a]``.
+    """
+    M, dMp = rotation_matrix_and_phi_derivative(omega, phi, kappa)
+    dM = np.empty(M.shape[:-2] + (3, 3, 3))
     # ∂/∂ω: columns (0, −m_·3, m_·2); ∂/∂κ: rows (m_2·, −m_1·, 0).
     dM[..., 0, :, 0] = 0.0
     dM[..., 0, :, 1] = -M[..., :, 2]
     dM[..., 0, :, 2] = M[..., :, 1]
+    dM[..., 1, :, :] = dMp
     dM[..., 2, 0, :] = M[..., 1, :]
     dM[..., 2, 1, :] = -M[..., 0, :]
     dM[..., 2, 2, :] = 0.0
-    cpck, cpsk = cp * ck, cp * sk
-    dM[..., 1, 0, 0] = -spck
-    dM[..., 1, 0, 1] = so * cpck
-    dM[..., 1, 0, 2] = -co * cpck
-    dM[..., 1, 1, 0] = spsk
-    dM[..., 1, 1, 1] = -so * cpsk
-    dM[..., 1, 1, 2] = co * cpsk
-    dM[..., 1, 2, 0] = cp
-    dM[..., 1, 2, 1] = so * sp
-    dM[..., 1, 2, 2] = -co * sp
     return M, dM
 
 

@@ -557,19 +557,17 @@ class SchurSystem:
             r[row:row + n * m] = rw.ravel()
             JwE, eidx, JwR, colsR, blocksR = None, None, [], [], []
             for (s, idx), Jb in zip(g.uses, jacs):
+                u = index[s][idx]
+                if s != E and not np.any(u >= 0):   # a set held fixed (the interior orientation, say)
+                    continue
                 Jw = np.matmul(g.whitener, np.asarray(Jb, dtype=float).reshape(n, m, -1))
                 if s == E:
                     JwE, eidx = Jw * freeE[idx][:, None, :], idx
-                    # Summed over the members of each point (bincount: np.add.at is slow).
-                    at = (idx * k)[:, None] + np.arange(k)
-                    NEE += np.bincount(((at * k)[:, :, None] + np.arange(k)).ravel(),
-                                       weights=_gram(JwE, JwE).ravel(),
-                                       minlength=nE * k * k).reshape(nE, k, k)
-                    bE += np.bincount(at.ravel(), weights=np.einsum("nmk,nm->nk", JwE, rw).ravel(),
-                                      minlength=nE * k).reshape(nE, k)
-                    continue
-                u = index[s][idx]
-                if not np.any(u >= 0):   # a set held fixed (the interior orientation, say)
+                    # Summed over the members of each point by a sparse
+                    # indicator product (np.add.at is slow).
+                    to_point = sparse.csr_matrix((np.ones(n), (idx, np.arange(n))), shape=(nE, n))
+                    NEE += (to_point @ _gram(JwE, JwE).reshape(n, k * k)).reshape(nE, k, k)
+                    bE += to_point @ np.einsum("nmk,nm->nk", JwE, rw)
                     continue
                 JwR.append(Jw)
                 colsR.append(np.where(u >= 0, rpos[np.maximum(u, 0)], -1))
