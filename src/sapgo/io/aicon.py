@@ -44,10 +44,17 @@ import numpy as np
 from ..errors import InputError
 from ..lsq import LeastSquaresResult, Problem, solve
 from ..observations.aicon_camera import CAMERA_COMPONENTS, STATION_COMPONENTS, aicon_image_group
+from ..observations.brown_camera import BROWN_COMPONENTS, brown_from_aicon, brown_image_group
 from ..observations.slope_distance import slope_distance_group
 
 #: The camera parameters AICON adjusted in the JAICOV example (A3, C1, C2 fixed).
 DEFAULT_FREE = ("ck", "xh", "yh", "A1", "A2", "B1", "B2")
+#: Camera models of the adjustment: components, those adjusted by default,
+#: those never adjusted, and the image-coordinate group.
+CAMERA_MODELS = {
+    "aicon": (CAMERA_COMPONENTS, DEFAULT_FREE, ("R0",), aicon_image_group),
+    "brown": (BROWN_COMPONENTS, ("c", "x_p", "y_p", "k1", "k2", "p1", "p2"), (), brown_image_group),
+}
 
 
 # -- records -------------------------------------------------------------------------------
@@ -279,15 +286,28 @@ class AiconProblem:
     n_image_points: int
     scale_bars: list[AiconScaleBar]
     skipped: dict[str, int] = field(default_factory=dict)
+    model: str = "aicon"
+    components: tuple[str, ...] = CAMERA_COMPONENTS
+    priors: dict[str, float] = field(default_factory=dict)
 
 
-def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Sequence[str] = DEFAULT_FREE,
+def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Sequence[str] | None = None,
                   sigma0: float | None = None, stations: dict[str, np.ndarray] | None = None,
                   points: dict[str, np.ndarray] | None = None,
-                  cameras: dict[str, np.ndarray] | None = None) -> AiconProblem:
+                  cameras: dict[str, np.ndarray] | None = None, model: str = "aicon",
+                  priors: dict[str, float] | None = None) -> AiconProblem:
     """The self-calibrating free-network bundle adjustment of an AICON block.
 
-    Unknowns: the camera parameters named in ``free`` (the others, and R0,
+    ``model`` is the camera model: ``"aicon"`` (the export's parameters,
+    :mod:`sapgo.observations.aicon_camera`) or ``"brown"`` (Brown's radial
+    k1–k3 and decentering p1, p2, :mod:`sapgo.observations.brown_camera`,
+    started from the export's camera by :func:`brown_from_aicon`). Each
+    camera parameter is fixed, free (named in ``free``; by default those
+    AICON adjusted, or their Brown counterparts) or weighted towards its
+    starting value with the σ given in ``priors`` (same units as the
+    parameter).
+
+    Unknowns: the free and weighted camera parameters (the others, and R0,
     held), the exterior orientation of every active oriented image, and every
     active object point observed by an active image coordinate. Observations:
     the active image coordinates of those (σ = ``sigma_image`` [mm] in x and y,
@@ -299,10 +319,20 @@ def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Seque
     ``stations``, ``points``, ``cameras`` override the starting values (by id);
     by default those of the files.
     """
-    bad = [f for f in free if f not in CAMERA_COMPONENTS or f == "R0"]
+    if model not in CAMERA_MODELS:
+        raise InputError(f"unknown camera model {model!r}; choose from {tuple(CAMERA_MODELS)}", field="model")
+    components, default_free, held, image_group = CAMERA_MODELS[model]
+    priors = dict(priors or {})
+    free = tuple(default_free if free is None else free)
+    adjustable = [c for c in components if c not in held]
+    bad = [f for f in (*free, *priors) if f not in adjustable]
     if bad:
-        raise InputError(f"unknown or non-adjustable camera parameter(s) {bad}; choose from "
-                         f"{CAMERA_COMPONENTS[:-1]}")
+        raise InputError(f"unknown or non-adjustable camera parameter(s) {bad} of the {model} model; "
+                         f"choose from {tuple(adjustable)}", field="camera parameters")
+    bad = [f for f, sg in priors.items() if not (np.isfinite(sg) and sg > 0)]
+    if bad:
+        raise InputError(f"the prior σ of {bad} must be positive and finite", field="priors")
+    free = tuple(c for c in components if c in free or c in priors)
     images = {k: v for k, v in block.images.items() if v.active and v.status != 1}
     pts = {k: v for k, v in block.points.items() if v.active}
     c = block.coordinates
@@ -318,9 +348,18 @@ def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Seque
     pi = {k: j for j, k in enumerate(used_pts)}
 
     prob = Problem(sigma0=sigma_image if sigma0 is None else sigma0)
-    cam_vals = np.array([(cameras or {}).get(k, block.cameras[k].vector()) for k in used_cam], float)
-    fixed = np.array([[comp not in free for comp in CAMERA_COMPONENTS]] * len(used_cam), bool)
-    prob.add_parameters("cameras", cam_vals, ids=used_cam, components=CAMERA_COMPONENTS, fixed=fixed)
+    start = (lambda k: block.cameras[k].vector()) if model == "aicon" else \
+        (lambda k: brown_from_aicon(block.cameras[k].vector()))
+    cam_vals = np.array([(cameras or {}).get(k, start(k)) for k in used_cam], float)
+    fixed = np.array([[comp not in free for comp in components]] * len(used_cam), bool)
+    prob.add_parameters("cameras", cam_vals, ids=used_cam, components=components, fixed=fixed)
+    if priors:
+        cols = [components.index(c) for c in priors]
+        sig = np.array([priors[c] for c in priors])
+        prob.add_prior("cameras", np.arange(len(used_cam)), cam_vals[:, cols],
+                       np.broadcast_to(np.diag(sig ** 2), (len(used_cam), sig.size, sig.size)).copy(),
+                       components=cols, name="camera priors",
+                       ids=[f"{k}" for k in used_cam])
     prob.add_parameters("stations", np.array([(stations or {}).get(k, images[k].eo) for k in used_img], float),
                         ids=used_img, components=STATION_COMPONENTS)
     prob.add_parameters("points", np.array([(points or {}).get(k, pts[k].xyz) for k in used_pts], float),
@@ -330,7 +369,7 @@ def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Seque
     img = [c.image[j] for j in sel]
     pnt = [c.point[j] for j in sel]
     cov = np.broadcast_to(np.eye(2) * sigma_image ** 2, (n, 2, 2)).copy()
-    prob.add_observations(aicon_image_group(
+    prob.add_observations(image_group(
         [ii[i] for i in img], [pi[p] for p in pnt], [ci[images[i].camera] for i in img], c.xy[sel], cov,
         ids=[f"{i}/{p}" for i, p in zip(img, pnt)]))
     bars = [b for b in block.scale_bars if b.active and b.a in pi and b.b in pi]
@@ -340,8 +379,7 @@ def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Seque
             np.array([b.sigma for b in bars]), name="scale bars",
             ids=[f"{b.a}-{b.b}" for b in bars]))
     prob.set_inner_constraints("points", translation=True, rotation=True, scale=not bars)
-    return AiconProblem(prob, used_cam, used_img, used_pts, tuple(f for f in CAMERA_COMPONENTS if f in free),
-                        n, bars, skipped)
+    return AiconProblem(prob, used_cam, used_img, used_pts, free, n, bars, skipped, model, components, priors)
 
 
 def perturbed_start(block: AiconBlock, *, position: float = 5.0, angle: float = 2e-3, point: float = 2.0,
@@ -526,15 +564,18 @@ def aicon_summary(block: AiconBlock, ap: AiconProblem, res: LeastSquaresResult, 
     cams = []
     for ci, cid in enumerate(ap.camera_ids):
         full = res.covariance_of([("cameras", ci)])      # all components; fixed ones zero
-        free_idx = [CAMERA_COMPONENTS.index(c) for c in ap.free_camera]
+        free_idx = [ap.components.index(c) for c in ap.free_camera]
         cov = full[np.ix_(free_idx, free_idx)]
         sd = np.sqrt(np.diag(cov))
         corr = cov / np.outer(sd, sd)
         vals = res.values["cameras"][ci]
-        cams.append({"id": cid, "R0": float(vals[-1]),
+        held = CAMERA_MODELS[ap.model][2]
+        cams.append({"id": cid, "model": ap.model,
+                     **{h: float(vals[ap.components.index(h)]) for h in held},
                      "parameters": {c: {"value": float(vals[j]),
-                                        "sigma": float(sd[ap.free_camera.index(c)]) if c in ap.free_camera else None}
-                                    for j, c in enumerate(CAMERA_COMPONENTS[:-1])},
+                                        "sigma": float(sd[ap.free_camera.index(c)]) if c in ap.free_camera else None,
+                                        **({"prior_sigma": ap.priors[c]} if c in ap.priors else {})}
+                                    for j, c in enumerate(ap.components) if c not in held},
                      "free": list(ap.free_camera), "correlation": corr.round(6).tolist()})
     sst = res.std("stations")
     spt = res.std("points")
@@ -577,10 +618,11 @@ def aicon_text_report(s: dict[str, Any]) -> str:
            f"{s['max_abs_v']:.6f} mm",
            "", s["validity"], s["outliers"]["summary"]] + ([s["outliers"]["table"]] if s["outliers"]["table"] else []) + [""]
     for c in s["cameras"]:
-        out.append(f"camera {c['id']} (R0 = {c['R0']:g} mm)")
+        out.append(f"camera {c['id']}, {c.get('model', 'aicon')} model" + (f" (R0 = {c['R0']:g} mm)" if "R0" in c else ""))
         for name, p in c["parameters"].items():
             sig = f"± {p['sigma']:.6e}" if p["sigma"] is not None else "  fixed"
-            out.append(f"  {name:<3} {p['value']: .6e} {sig}")
+            prior = f"   (prior σ {p['prior_sigma']:.3e})" if "prior_sigma" in p else ""
+            out.append(f"  {name:<3} {p['value']: .6e} {sig}{prior}")
         out.append("  correlation (" + " ".join(c["free"]) + ")")
         for name, row in zip(c["free"], c["correlation"]):
             out.append(f"  {name:<3} " + " ".join(f"{x: .3f}" for x in row))
@@ -623,8 +665,16 @@ def cmd_aicon(args: argparse.Namespace) -> int:
     from .atomic import deliver
     from .report import to_json
 
+    priors = {}
+    for text in args.prior or []:
+        name, _, sig = text.partition("=")
+        try:
+            priors[name.strip()] = float(sig)
+        except ValueError:
+            raise InputError(f"--prior {text!r}: expected NAME=SIGMA, e.g. k1=1e-5", field="--prior") from None
+    free = None if args.free is None else [f.strip() for f in args.free.split(",") if f.strip()]
     block = read_block(args.block)
-    ap = build_problem(block, sigma_image=args.sigma_image)
+    ap = build_problem(block, sigma_image=args.sigma_image, model=args.camera_model, free=free, priors=priors)
     res, secs = adjust_block(ap, max_iterations=args.max_iterations)
     summary = aicon_summary(block, ap, res, secs, test_value=args.test_value)
     report = aicon_text_report(summary)
@@ -640,6 +690,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    "holding one .ior")
     a.add_argument("--sigma-image", type=float, default=0.0005, help="σ of image coordinates [mm] "
                    "(default 0.0005, AICON's a priori value)")
+    a.add_argument("--camera-model", choices=tuple(CAMERA_MODELS), default="aicon",
+                   help="aicon: the export's parameters (ck xh yh A1 A2 A3 B1 B2 C1 C2, R0 held); brown: "
+                   "Brown's c x_p y_p k1 k2 k3 p1 p2, started from the export's camera")
+    a.add_argument("--free", metavar="P1,P2,...", help="camera parameters to adjust (default: those AICON "
+                   "adjusted: ck,xh,yh,A1,A2,B1,B2; brown: c,x_p,y_p,k1,k2,p1,p2)")
+    a.add_argument("--prior", metavar="NAME=SIGMA", action="append",
+                   help="weight a camera parameter towards its starting value with this σ (repeatable)")
     a.add_argument("--max-iterations", type=int, default=30)
     a.add_argument("--test-value", type=float, help="critical |τ| of the outlier test (default: AICON's "
                    "convention, α = 0.05 for the block shared among all observations)")
