@@ -154,7 +154,15 @@ def aicon_image_group(photo: Sequence[int], point: Sequence[int], camera: Sequen
     covariance : ndarray, shape (n, 2, 2) [mm²]
     ids : labels, e.g. ``"image/point"``
     """
+    return camera_image_group(aicon_project, photo, point, camera, xy, covariance, ids=ids, name=name,
+                              stations=stations, points=points, cameras=cameras)
+
+
+def camera_image_group(model, photo: Sequence[int], point: Sequence[int], camera: Sequence[int],
+                       xy: np.ndarray, covariance: np.ndarray, *, ids: Sequence[str], name: str,
+                       stations: str, points: str, cameras: str) -> ObservationGroup:
+    """Image coordinates under a camera ``model(station, point, camera)``."""
     return ObservationGroup(name, xy, covariance,
                             [(stations, np.asarray(photo)), (points, np.asarray(point)),
                              (cameras, np.asarray(camera))],
-                            aicon_project, list(ids), ("x", "y"))
+                            model, list(ids), ("x", "y"))

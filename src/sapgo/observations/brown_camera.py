@@ -30,7 +30,7 @@ import numpy as np
 
 from ..lsq import ObservationGroup
 from .aicon_camera import CAMERA_COMPONENTS as AICON_COMPONENTS
-from .aicon_camera import aicon_project
+from .aicon_camera import aicon_project, camera_image_group
 
 #: Components of a Brown camera block, in order.
 BROWN_COMPONENTS = ("c", "x_p", "y_p", "k1", "k2", "k3", "p1", "p2")
@@ -95,7 +95,5 @@ def brown_image_group(photo: Sequence[int], point: Sequence[int], camera: Sequen
     covariance : ndarray, shape (n, 2, 2)
     ids : labels, e.g. ``"image/point"``
     """
-    return ObservationGroup(name, xy, covariance,
-                            [(stations, np.asarray(photo)), (points, np.asarray(point)),
-                             (cameras, np.asarray(camera))],
-                            brown_project, list(ids), ("x", "y"))
+    return camera_image_group(brown_project, photo, point, camera, xy, covariance, ids=ids, name=name,
+                              stations=stations, points=points, cameras=cameras)
