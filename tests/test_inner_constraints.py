@@ -185,7 +185,7 @@ def test_constraints_that_are_not_the_defect_are_refused():
         solve(p)
 
 
-def test_argument_checks_and_schur_not_implemented():
+def test_argument_checks_and_point_pairs_under_elimination():
     p, _ = distance_network()
     with pytest.raises(ValueError, match="unknown parameter set"):
         p.set_inner_constraints("nope")
@@ -196,9 +196,14 @@ def test_argument_checks_and_schur_not_implemented():
     with pytest.raises(ValueError, match="components"):
         p.set_inner_constraints("points", components=(0, 0))
     assert p.n_constraints() == 0
-    q = Problem()
-    q.add_parameters("points", np.zeros((3, 2)) + [[0, 0], [1, 0], [0, 1]], eliminate=True)
-    q.add_observations(horizontal_distance_group([0, 1, 0], [1, 2, 2], [1.0, 1.4, 1.0], 0.01))
-    q.set_inner_constraints("points")
-    with pytest.raises(NotImplementedError):
-        solve(q)
+    # Distances couple point pairs: with the set marked for elimination every
+    # point stays reduced, and the free network is the dense solver's.
+    sols = []
+    for elim in (False, True):
+        q, _ = distance_network()
+        if elim:
+            q.eliminated = "points"
+        q.set_inner_constraints("points", rotation=True)
+        sols.append(solve(q))
+    np.testing.assert_allclose(sols[1].x, sols[0].x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sols[1].variances(), sols[0].variances(), rtol=1e-8)

@@ -76,6 +76,18 @@ def correlated_problem(eliminate: bool, seed: int = 0):
 KW = dict(sigma0_rtol=None, correction_tol=1e-10, max_iterations=100)
 
 
+def test_per_point_hat_matrix_of_a_dense_reduced_inverse(monkeypatch):
+    """The per-point form used when points couple to many reduced unknowns
+    gives the brute-force redundancy numbers too."""
+    from sapgo.lsq import _outliers
+    monkeypatch.setattr(_outliers, "PER_POINT_WIDTH", 0)
+    r = solve(correlated_problem(True), **KW)
+    ot = outlier_test(r, min_redundancy=0.0)
+    rn, sv, w, _ = brute_force(r)
+    np.testing.assert_allclose(ot.redundancy_number, rn, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ot.sigma_residual, sv, rtol=1e-7)
+
+
 @pytest.mark.parametrize("eliminate", [False, True])
 def test_correlated_against_brute_force(eliminate):
     r = solve(correlated_problem(eliminate), **KW)

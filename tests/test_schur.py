@@ -88,19 +88,37 @@ def test_schur_names_an_undetermined_point_and_a_datum_defect():
     assert len(err.value.null_space) == 7
 
 
-def test_group_touching_two_eliminated_blocks_is_refused():
-    p = Problem()
-    p.add_parameters("pts", np.zeros((3, 2)), eliminate=True)
-    p.add_parameters("c", np.zeros((1, 1)))
+def test_blocks_touched_twice_per_member_stay_reduced():
+    """Distances between eliminated points (scale bars): those points stay
+    among the reduced unknowns, and the solution, σ, every kind of
+    covariance query and the hat matrix equal the dense solver's."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from blocks import block_problem, make_block
 
-    def dist(a, b, c):
-        d = a - b
-        L = np.linalg.norm(d, axis=1, keepdims=True)
-        return L, [(d / L)[:, None, :], (-d / L)[:, None, :], np.zeros((len(a), 1, 1))]
-    p.add_observations(ObservationGroup("d", np.ones((1, 1)), np.ones((1, 1, 1)),
-                                        [("pts", [0]), ("pts", [1]), ("c", [0])], dist, ["01"], ("d",)))
-    with pytest.raises(ValueError, match="two blocks"):
-        solve(p)
+    from sapgo.observations.slope_distance import slope_distance, slope_distance_group
+    b = make_block(strips=2, photos=5, spacing_px=4)
+    pairs = np.array([[5, 40], [12, 33]])
+    length = slope_distance(b.points[pairs[:, 0]], b.points[pairs[:, 1]])[0][:, 0]
+    res = []
+    for elim in (False, True):
+        p = block_problem(b, seed=4, eliminate=elim)[0]
+        p.add_observations(slope_distance_group(pairs[:, 0], pairs[:, 1], length, np.array([0.01, 0.01]),
+                                                name="scale bars", ids=["a", "b"]))
+        res.append(solve(p, sigma0_rtol=None, correction_tol=1e-8))
+    dense, schur = res
+    assert dense.converged and schur.converged and schur.redundancy == dense.redundancy
+    sd = np.sqrt(dense.variances())
+    assert np.max(np.abs(schur.x - dense.x) / sd) < 1e-6
+    np.testing.assert_allclose(np.sqrt(schur.variances()), sd, rtol=1e-8)
+    Bd = dense.block_covariances("points")
+    np.testing.assert_allclose(schur.block_covariances("points"), Bd, rtol=1e-8, atol=1e-10 * np.abs(Bd).max())
+    sel = [("points", 5), ("points", 40), ("points", 7), ("stations", 1)]
+    Cd = dense.covariance_of(sel)
+    np.testing.assert_allclose(schur.covariance_of(sel), Cd, rtol=1e-8, atol=1e-10 * np.abs(Cd).max())
+    np.testing.assert_allclose(schur.outlier_test().redundancy_number, dense.outlier_test().redundancy_number,
+                               rtol=1e-7, atol=1e-9)
 
 
 def test_only_one_set_can_be_eliminated():

@@ -362,8 +362,10 @@ def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Seque
                        ids=[f"{k}" for k in used_cam])
     prob.add_parameters("stations", np.array([(stations or {}).get(k, images[k].eo) for k in used_img], float),
                         ids=used_img, components=STATION_COMPONENTS)
+    # Points eliminated (Brown's reduction; the scale bars' end points stay
+    # reduced), the datum by the S-transformation (sapgo.lsq._datum_schur).
     prob.add_parameters("points", np.array([(points or {}).get(k, pts[k].xyz) for k in used_pts], float),
-                        ids=used_pts, components=("X", "Y", "Z"))
+                        ids=used_pts, components=("X", "Y", "Z"), eliminate=True)
     sel = np.flatnonzero(keep)
     n = sel.size
     img = [c.image[j] for j in sel]

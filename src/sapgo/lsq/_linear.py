@@ -370,24 +370,29 @@ class SchurCovariance:
         return self.sub(np.arange(p))
 
     def blocks(self, cols: np.ndarray) -> np.ndarray:
-        """Covariance of each row of ``cols`` (shape (n, k), −1 = fixed → 0)."""
+        """Covariance of each row of ``cols`` (shape (n, k), −1 = fixed → 0):
+        rows of one eliminated point from its point block, rows of reduced
+        unknowns from Q_RR, any other row from the general product."""
         n, k = cols.shape
         free = cols >= 0
         safe = np.where(free, cols, 0)
-        e = self.epos[safe, 0]
+        e = np.where(free, self.epos[safe, 0], -1)
         mask = free[:, :, None] & free[:, None, :]
-        # A block of the eliminated set: all its free components share one point.
-        rows_e = np.where(free, e, -1).max(axis=1)
-        if np.all((rows_e >= 0) | ~free.any(axis=1)) and np.any(rows_e >= 0):
-            out = np.zeros((n, k, k))
-            has = rows_e >= 0
-            blocks = self._all_point_blocks()[rows_e[has]]
-            comp = self.epos[safe, 1]
-            cc = comp[has]
-            out[has] = blocks[np.arange(has.sum())[:, None, None], cc[:, :, None], cc[:, None, :]]
-            return out * mask
-        r = self.rpos[safe]
-        return self.Q.take(*np.broadcast_arrays(r[:, :, None], r[:, None, :])) * mask
+        out = np.zeros((n, k, k))
+        rows_e = e.max(axis=1)
+        point = (rows_e >= 0) & np.all((e == rows_e[:, None]) | ~free, axis=1)
+        reduced = ~point & np.all((self.rpos[safe] >= 0) | ~free, axis=1)
+        if point.any():
+            comp = self.epos[safe, 1][point]
+            blocks = self._all_point_blocks()[rows_e[point]]
+            out[point] = blocks[np.arange(point.sum())[:, None, None], comp[:, :, None], comp[:, None, :]]
+        if reduced.any():
+            r = self.rpos[safe[reduced]]
+            out[reduced] = self.Q.take(*np.broadcast_arrays(r[:, :, None], r[:, None, :]))
+        for i in np.flatnonzero(~point & ~reduced):
+            f = np.flatnonzero(free[i])
+            out[i][np.ix_(f, f)] = self.sub(cols[i, f])
+        return out * mask
 
 
 def _gram(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -518,7 +523,16 @@ class SchurSystem:
         nE, k = ps.values.shape
         p = problem.n_unknowns()
         colE = index[E]
-        freeE = colE >= 0
+        # Blocks of the set that a group touches twice per member (a scale bar
+        # between two points) cannot be eliminated block by block: they stay
+        # among the reduced unknowns. ``freeE`` marks the eliminated ones.
+        kept = np.zeros(nE, dtype=bool)
+        for g in problem.groups:
+            idx_E = [idx for s, idx in g.uses if s == E]
+            if len(idx_E) > 1:
+                kept[np.concatenate(idx_E)] = True
+        self.kept = kept
+        freeE = (colE >= 0) & ~kept[:, None]
         isE = np.zeros(p, dtype=bool)
         isE[colE[freeE]] = True
         Rcols = np.flatnonzero(~isE)
@@ -532,10 +546,10 @@ class SchurSystem:
         # Parameter block (set and row) of every reduced unknown, for the ordering.
         blk, nb = np.empty(nR, dtype=np.intp), 0
         for s, u in index.items():
-            if s != E:
-                rows, comps = np.nonzero(u.reshape(u.shape[0], -1) >= 0)
-                blk[rpos[u.reshape(u.shape[0], -1)[rows, comps]]] = nb + rows
-                nb += u.shape[0]
+            u = u.reshape(u.shape[0], -1)
+            rows, comps = np.nonzero((u >= 0) & kept[:, None] if s == E else u >= 0)
+            blk[rpos[u[rows, comps]]] = nb + rows
+            nb += u.shape[0]
         used, blk = np.unique(blk, return_inverse=True)
         self._reduced_blocks, self.NEE_shape = (blk.astype(np.intp), used.size), nE
 
@@ -547,10 +561,7 @@ class SchurSystem:
         finite, row = True, 0
         for g in problem.groups:
             n, m = g.observed.shape
-            names = [s for s, _ in g.uses]
-            if names.count(E) > 1:
-                raise ValueError(f"group '{g.name}' touches two blocks of the eliminated set '{E}' per "
-                                 "member; it cannot be eliminated block by block")
+            twice = [s for s, _ in g.uses].count(E) > 1
             gathered = [problem.parameter_sets[s].values[idx] for s, idx in g.uses]
             pred, jacs = g.model(*gathered)
             rw = np.einsum("nij,nj->ni", g.whitener, np.asarray(pred, dtype=float).reshape(n, m) - g.observed)
@@ -561,6 +572,15 @@ class SchurSystem:
                 if s != E and not np.any(u >= 0):   # a set held fixed (the interior orientation, say)
                     continue
                 Jw = np.matmul(g.whitener, np.asarray(Jb, dtype=float).reshape(n, m, -1))
+                if s == E and kept[idx].any():
+                    # The members' kept blocks act as reduced unknowns (a dummy
+                    # block nE for the others, so that members still group).
+                    on = kept[idx][:, None] & (u >= 0)
+                    JwR.append(Jw * on[:, None, :])
+                    colsR.append(np.where(on, rpos[np.maximum(u, 0)], -1))
+                    blocksR.append((np.where(kept[idx], idx, nE), nE + 1))
+                    if twice:
+                        continue
                 if s == E:
                     JwE, eidx = Jw * freeE[idx][:, None, :], idx
                     # Summed over the members of each point by a sparse
@@ -592,7 +612,11 @@ class SchurSystem:
                             np.broadcast_to(tc[:, None, :], pair.shape)[pair], summed[pair]))
                 br.append((cols[keep], np.einsum("nmk,nm->nk", JwR, rw)[keep]))
             if JwE is not None and len(JwR):
-                coupled.append((eidx, cols, _gram(JwR, JwE)))   # N_eR per member, (n, KR, k)
+                own = ~kept[eidx]                                 # members whose point is eliminated
+                if own.all():
+                    coupled.append((eidx, cols, _gram(JwR, JwE)))   # N_eR per member, (n, KR, k)
+                elif own.any():
+                    coupled.append((eidx[own], cols[own], _gram(JwR[own], JwE[own])))
             row += n * m
         self.r, self.cost = r, float(r @ r)
         self.finite = bool(finite and np.all(np.isfinite(r)) and np.all(np.isfinite(NEE))
@@ -942,13 +966,28 @@ class SchurSystem:
     def step(self, lam: float = 0.0) -> np.ndarray:
         if lam != self._lam:
             self._factor(lam)
-        y = np.einsum("ekl,el->ek", self._NEE_inv, self.bE)
-        dR = -self._solve(self.bR - self._NER_T_times(y))
-        dE = -np.einsum("ekl,el->ek", self._NEE_inv, self.bE + self._NER_times(dR))
+        return self._back_substitute(self.bR, self.bE)
+
+    def _back_substitute(self, bR: np.ndarray, bE: np.ndarray) -> np.ndarray:
+        """Δ with ``N Δ = −b`` for b split into its reduced and point parts."""
+        y = np.einsum("ekl,el->ek", self._NEE_inv, bE)
+        dR = -self._solve(bR - self._NER_T_times(y))
+        dE = -np.einsum("ekl,el->ek", self._NEE_inv, bE + self._NER_times(dR))
         dx = np.empty(self.rpos.size)
         dx[self.rpos >= 0] = dR[self.rpos[self.rpos >= 0]]
         dx[self.colE[self.freeE]] = dE[self.freeE]
         return dx
+
+    def solve(self, v: np.ndarray) -> np.ndarray:
+        """``N⁻¹ v`` for a vector over the unknowns (undamped)."""
+        if self._lam != 0.0:
+            self._factor(0.0)
+        isR = self.rpos >= 0
+        vR = np.empty(self.nR)
+        vR[self.rpos[isR]] = v[isR]
+        vE = np.zeros(self.bE.shape)
+        vE[self.freeE] = v[self.colE[self.freeE]]
+        return self._back_substitute(-vR, -vE)
 
     def predicted_reduction(self, dx: np.ndarray) -> float:
         dR = dx[self.rpos >= 0]
@@ -986,8 +1025,8 @@ def linear_system(problem: Problem, labels: list[str], rcond: float, strict: boo
     """
     if problem.datum is not None:
         if problem.eliminated is not None:
-            raise NotImplementedError("inner constraints are implemented for the dense solver only; "
-                                      f"do not eliminate '{problem.eliminated}'")
+            from ._datum_schur import ConstrainedSchurSystem  # imports this module
+            return ConstrainedSchurSystem(problem, labels, rcond, strict)
         from ._datum import ConstrainedDenseSystem  # imports this module
         return ConstrainedDenseSystem(problem, labels, rcond, strict)
     if problem.eliminated is None:

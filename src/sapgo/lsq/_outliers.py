@@ -54,7 +54,8 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from ._linear import DenseCovariance, SchurCovariance
+from ._datum_schur import TransformedCovariance
+from ._linear import DenseCovariance, SchurCovariance, _DenseQ
 
 
 def _stats():
@@ -307,6 +308,20 @@ def _q_take(Q, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
 def _hat_schur(cov: SchurCovariance, uses, eliminated: str, n: int, m: int,
                budget: int = 4_000_000) -> np.ndarray:
     H = np.zeros((n, m, m))
+    # Blocks of the eliminated set that stay reduced (touched twice by one
+    # member, as by a scale bar) count with the reduced unknowns.
+    split = []
+    for s_, idx, c, J in uses:
+        if s_ != eliminated:
+            split.append((s_, idx, c, J))
+            continue
+        elim = (c >= 0) & (cov.epos[np.maximum(c, 0), 0] >= 0)
+        red = (c >= 0) & ~elim
+        if red.any():
+            split.append((None, idx, np.where(red, c, -1), J * red[:, None, :]))
+        if elim.any() or not red.any():
+            split.append((s_, idx, np.where(elim, c, -1), J * elim[:, None, :]))
+    uses = split
     e_use = [u for u in uses if u[0] == eliminated]
     r_use = [u for u in uses if u[0] != eliminated]
     if r_use:
@@ -329,13 +344,23 @@ def _hat_schur(cov: SchurCovariance, uses, eliminated: str, n: int, m: int,
             return _hat_generic(cov, uses, n, m)
     (_, eidx, cE, JE), = e_use  # at most one block of the eliminated set per member (SchurSystem)
     JE = JE * (cE >= 0)[:, None, :]
+    if isinstance(cov.Q, _DenseQ) and max((c.shape[1] for _, c, _ in cov.coupling), default=0) > PER_POINT_WIDTH:
+        # Points coupled to many reduced unknowns: per point, not per member
+        # (the per-member form below rounds better where it is affordable).
+        return _hat_schur_dense(cov, eidx, cE, JE, rc, JR, n, m, budget)
     # The point part, N_ee⁻¹ (fixed components already zero in NEE_inv).
     H += JE @ cov.NEE_inv[eidx] @ np.swapaxes(JE, 1, 2)
     g_of = cov.group_of[eidx]
-    lone = np.flatnonzero(g_of < 0)
+    lone = np.flatnonzero((g_of < 0) & np.any(cE >= 0, axis=1))
     if lone.size and rc.shape[1] and np.any(rc[lone] >= 0):
         # A point coupled to no reduced unknown must have all its members' reduced columns fixed.
         raise AssertionError("a member couples a point to reduced unknowns its coupling lacks")
+    # Members whose point stays reduced (no coupling of its own): J_R Q_RR J_Rᵀ alone.
+    alone = np.flatnonzero((g_of < 0) & ~np.any(cE >= 0, axis=1) & np.any(rc >= 0, axis=1)) if rc.shape[1] else []
+    if len(alone):
+        safe = np.maximum(rc[alone], 0)
+        Q = _q_take(cov.Q, safe[:, :, None], safe[:, None, :])
+        H[alone] += JR[alone] @ Q @ np.swapaxes(JR[alone], 1, 2)
     for g, (P, pcs_all, G_all) in enumerate(cov.coupling):
         sel = np.flatnonzero(g_of == g)
         if not sel.size:
@@ -360,6 +385,50 @@ def _hat_schur(cov: SchurCovariance, uses, eliminated: str, n: int, m: int,
     return H
 
 
+#: Reduced columns per point beyond which the hat matrix of a dense Q_RR is
+#: formed per point (close-range blocks: a point in 70 images couples to 420).
+PER_POINT_WIDTH = 64
+
+
+def _hat_schur_dense(cov: SchurCovariance, eidx, cE, JE, rc, JR, n: int, m: int, budget: int) -> np.ndarray:
+    """The hat matrix from a dense Q_RR (small reduced systems, where a point
+    may couple to hundreds of reduced unknowns, as in close range): per
+    member ``J_E C_ee J_Eᵀ + J_R C_Re J_Eᵀ + J_E C_eR J_Rᵀ + J_R Q_RR J_Rᵀ``
+    with the point's covariance C_ee and its cross covariance with every
+    reduced unknown ``C_Re = −Q_RR[:, cols] G_eᵀ`` (Eq. 2.4's off-diagonal
+    block), formed per point rather than per member."""
+    Q = cov.Q.Q
+    nR = Q.shape[0]
+    C = cov._all_point_blocks()
+    has_e = np.any(cE >= 0, axis=1)
+    H = np.zeros((n, m, m))
+    H[has_e] = JE[has_e] @ C[eidx[has_e]] @ np.swapaxes(JE[has_e], 1, 2)
+    if not rc.shape[1]:
+        return H
+    safe = np.maximum(rc, 0)
+    Qrr = Q[safe[:, :, None], safe[:, None, :]]
+    H += JR @ Qrr @ np.swapaxes(JR, 1, 2)
+    # Cross terms of members whose point is eliminated and coupled.
+    g_of = cov.group_of[eidx]
+    order = np.argsort(eidx, kind="stable")
+    for g, (P, pcs_all, G_all) in enumerate(cov.coupling):
+        w = pcs_all.shape[1]
+        per = max(1, budget // max(1, nR * w))
+        for s in range(0, P.size, per):
+            pts = P[s:s + per]
+            X = -np.einsum("rpw,pkw->prk", Q[:, pcs_all[s:s + per]], G_all[s:s + per])   # (c, nR, k)
+            sorted_e = eidx[order]
+            mem = order[np.searchsorted(sorted_e, pts[0], side="left"):np.searchsorted(sorted_e, pts[-1], side="right")]
+            mem = mem[(g_of[mem] == g) & has_e[mem]]
+            if not mem.size:
+                continue
+            loc = np.searchsorted(pts, eidx[mem])
+            CRe = X[loc[:, None], safe[mem], :] * (rc[mem] >= 0)[:, :, None]               # (nm, KR, k)
+            cross = JR[mem] @ CRe @ np.swapaxes(JE[mem], 1, 2)
+            H[mem] += cross + np.swapaxes(cross, 1, 2)
+    return H
+
+
 def member_hat(result: "LeastSquaresResult", group: "ObservationGroup") -> np.ndarray:
     """``H_i = J_i N⁻¹ J_iᵀ`` (whitened, a priori) of every member, shape (n, m, m)."""
     problem = result.problem
@@ -367,6 +436,12 @@ def member_hat(result: "LeastSquaresResult", group: "ObservationGroup") -> np.nd
     n, m = group.observed.shape
     uses = _group_jacobian(problem, group, result.values, index)
     cov = result.cov
+    if isinstance(cov, TransformedCovariance):
+        # The hat matrix does not depend on the datum (J Γ = 0): that of the
+        # minimal datum, whose held coordinates drop out.
+        uses = [(s, idx, np.where(c >= 0, cov.inner_of[np.maximum(c, 0)], -1),
+                 Jw * (cov.inner_of[np.maximum(c, 0)] >= 0)[:, None, :]) for s, idx, c, Jw in uses]
+        cov = cov.inner
     if isinstance(cov, SchurCovariance) and problem.eliminated is not None:
         return _hat_schur(cov, uses, problem.eliminated, n, m)
     if isinstance(cov, DenseCovariance):
