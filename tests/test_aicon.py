@@ -239,8 +239,7 @@ def test_cli_on_a_subset(tmp_path, capsys):
 def test_acceptance_jaicov_self_calibration(block, report):
     """Issue 6: from perturbed orientations and points (and a camera with no
     distortion), the free-network self-calibration converges to AICON's
-    solution. Dense: ~1–3 min on two cores (QR of the 19945 × 1147 Jacobian
-    per iteration)."""
+    solution (points eliminated, inner constraints by S-transformation)."""
     st, pt = perturbed_start(block, position=5.0, angle=2e-3, point=2.0, seed=1)
     cam0 = CAM.copy()
     cam0[0] = -28.8
