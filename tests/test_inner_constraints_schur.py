@@ -54,8 +54,8 @@ def free_network(eliminate: bool, *, points=None, scale=True, seed=2, prior_stat
     return p
 
 
-@pytest.mark.parametrize("points", [None, list(range(0, 60, 3))])
-def test_eliminated_points_give_the_dense_solution(points):
+@pytest.mark.parametrize("points, tol", [(None, 1e-4), (list(range(0, 60, 3)), 1e-4), ([0, 5, 10], 1e-3)])
+def test_eliminated_points_give_the_dense_solution(points, tol):
     dense = solve(free_network(False, points=points))
     schur = solve(free_network(True, points=points))
     assert dense.converged and schur.converged
@@ -64,11 +64,11 @@ def test_eliminated_points_give_the_dense_solution(points):
     assert schur.sigma0 == pytest.approx(dense.sigma0, rel=1e-10)
     sd = np.sqrt(dense.variances())
     assert np.max(np.abs(schur.x - dense.x) / sd) < 1e-6
-    # The minimal datum (three points) makes N_UU ill-conditioned on this weak
-    # ring (an independent S N⁺ Sᵀ from the dense Jacobian agrees with the
-    # dense solver to 6e-8 and with this path to 3e-5): normal-equation
-    # precision, not an error of the transformation (JAICOV: 5e-13, below).
-    tol = 1e-4
+    # A minimal datum makes N_UU ill-conditioned on this weak ring (an
+    # independent S N⁺ Sᵀ from the dense Jacobian agrees with the dense solver
+    # to 6e-8 and with this path to 3e-5; 2e-4 with three datum points):
+    # normal-equation precision, not an error of the transformation
+    # (JAICOV: 6e-13, below).
     np.testing.assert_allclose(np.sqrt(schur.variances()), sd, rtol=tol)
     np.testing.assert_allclose(schur.std("points"), dense.std("points"), rtol=tol)
     Bd = dense.block_covariances("stations")

@@ -225,10 +225,23 @@ class ConstrainedSchurSystem:
 
 def _held_datum(problem: "Problem", G: np.ndarray) -> np.ndarray:
     """The minimal datum, chosen once per problem and datum (stable across
-    iterations, so that the reduced system's cached structure holds)."""
-    key = (id(problem.datum), G.shape)
+    iterations, so that the reduced system's cached structure holds).
+
+    Chosen among *all* points of the set, not only the datum points: the
+    null space is a similarity of every point, and the best-spread points
+    make the minimal datum's normal equations the best conditioned (three
+    close datum points would hinge the whole block on them)."""
+    datum = problem.datum
+    key = (id(datum), G.shape)
     cache = getattr(problem, "_schur_datum", None)
     if cache is None or cache[0] != key:
-        cache = (key, minimal_datum(G))
+        ps = problem.parameter_sets[datum.set_name]
+        comp = np.asarray(datum.components, dtype=np.intp)
+        B = datum.basis(ps.values[:, comp])                          # (n, dim, d) at every point
+        cols = problem.unknown_index()[datum.set_name][:, comp]
+        free = cols >= 0
+        Gall = np.zeros_like(G)
+        Gall[cols[free]] = B[free]
+        cache = (key, minimal_datum(Gall))
         problem._schur_datum = cache
     return cache[1]
