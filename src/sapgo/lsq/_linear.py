@@ -498,8 +498,8 @@ class DenseSystem:
 class SchurSystem:
     """Brown's reduced normal equations with one eliminated parameter set.
 
-    Every observation group may touch at most one block of the eliminated set
-    per member, so that its part of N is block diagonal. N_ER is held block
+    Blocks of the eliminated set that one member touches twice stay among
+    the reduced unknowns, so that the rest of N_EE is block diagonal. N_ER is held block
     sparse (each point with the reduced columns it couples to), the reduced
     system S densely: memory grows as points × couplings + reduced².
     """

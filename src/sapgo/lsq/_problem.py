@@ -193,7 +193,9 @@ class Problem:
         ``eliminate=True`` marks a point-like set (many small blocks, each
         observation member touching at most one of them): its blocks are
         eliminated from the normal equations by Brown's reduction, so the cost
-        grows linearly with the number of blocks. At most one set per problem.
+        grows linearly with the number of blocks. Blocks that some member
+        touches twice (a distance between two points) stay among the reduced
+        unknowns. At most one set per problem.
         """
         if name in self.parameter_sets:
             raise ValueError(f"parameter set '{name}' already exists")
@@ -269,7 +271,8 @@ class Problem:
         default the values at the time of this call: the approximations), and
         the covariance is the minimum-trace one over the datum points. See
         :mod:`sapgo.lsq._datum`. The redundancy grows by the number of
-        constraints. Dense solver only (not with an eliminated set).
+        constraints. With an eliminated set, constrain that set (the
+        S-transformation of :mod:`sapgo.lsq._datum_schur`).
 
         Parameters
         ----------
