@@ -531,7 +531,6 @@ class SchurSystem:
             idx_E = [idx for s, idx in g.uses if s == E]
             if len(idx_E) > 1:
                 kept[np.concatenate(idx_E)] = True
-        self.kept = kept
         freeE = (colE >= 0) & ~kept[:, None]
         isE = np.zeros(p, dtype=bool)
         isE[colE[freeE]] = True

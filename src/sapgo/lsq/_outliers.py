@@ -411,13 +411,13 @@ def _hat_schur_dense(cov: SchurCovariance, eidx, cE, JE, rc, JR, n: int, m: int,
     # Cross terms of members whose point is eliminated and coupled.
     g_of = cov.group_of[eidx]
     order = np.argsort(eidx, kind="stable")
+    sorted_e = eidx[order]
     for g, (P, pcs_all, G_all) in enumerate(cov.coupling):
         w = pcs_all.shape[1]
         per = max(1, budget // max(1, nR * w))
         for s in range(0, P.size, per):
             pts = P[s:s + per]
             X = -np.einsum("rpw,pkw->prk", Q[:, pcs_all[s:s + per]], G_all[s:s + per])   # (c, nR, k)
-            sorted_e = eidx[order]
             mem = order[np.searchsorted(sorted_e, pts[0], side="left"):np.searchsorted(sorted_e, pts[-1], side="right")]
             mem = mem[(g_of[mem] == g) & has_e[mem]]
             if not mem.size:

@@ -117,6 +117,14 @@ def _triple(value, what: str, *, nonnegative: bool = False) -> tuple[float, floa
     return float(a[0]), float(a[1]), float(a[2])
 
 
+def _scalar(value, what: str, *, zero: bool = False) -> float:
+    """A finite number, positive (or, ``zero``, non-negative)."""
+    v = float(value)
+    if not (math.isfinite(v) and (v >= 0 if zero else v > 0)):
+        raise InputError(f"{what} must be {'finite and ≥ 0' if zero else 'positive and finite'}, got {value!r}")
+    return v
+
+
 def _whole(x: float) -> int | None:
     """``x`` as an int when it is one to rounding, else None."""
     k = round(x)
@@ -208,10 +216,7 @@ class FlightConfiguration:
         put = lambda name, v: object.__setattr__(self, name, v)  # noqa: E731
         what = "flight configuration"
         for name in ("focal_length", "altitude"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v > 0):
-                raise InputError(f"{what}: {name} must be positive and finite, got {getattr(self, name)!r}")
-            put(name, v)
+            put(name, _scalar(getattr(self, name), f"{what}: {name}"))
         fmt = _pair(self.format_size, "format_size")
         if min(fmt) <= 0:
             raise InputError(f"{what}: format_size must be positive, got {self.format_size!r}")
@@ -241,16 +246,9 @@ class FlightConfiguration:
         put("first_exposure", _pair(self.first_exposure, "first_exposure"))
         if self.pattern_extent is not None:
             put("pattern_extent", _pair(self.pattern_extent, "pattern_extent"))
-        r = float(self.relief_sigma)
-        if not (math.isfinite(r) and r >= 0):
-            raise InputError(f"{what}: relief_sigma must be finite and ≥ 0, got {self.relief_sigma!r}")
-        put("relief_sigma", r)
+        put("relief_sigma", _scalar(self.relief_sigma, f"{what}: relief_sigma", zero=True))
         if self.radius is not None:
-            R = float(self.radius)
-            if not (math.isfinite(R) and R > 0):
-                raise InputError(f"{what}: radius must be positive and finite (or None for a plane), "
-                                 f"got {self.radius!r}")
-            put("radius", R)
+            put("radius", _scalar(self.radius, f"{what}: radius (None for a plane)"))
         put("attitude", _triple(self.attitude, f"{what}: attitude"))
         put("attitude_sigma", _triple(self.attitude_sigma, f"{what}: attitude_sigma", nonnegative=True))
         put("position_sigma", _triple(self.position_sigma, f"{what}: position_sigma", nonnegative=True))
@@ -635,22 +633,11 @@ class ObservationErrors:
 
     def __post_init__(self) -> None:
         put = lambda name, v: object.__setattr__(self, name, v)  # noqa: E731
-        sig = float(self.image_sigma)
-        if not (math.isfinite(sig) and sig > 0):
-            raise InputError(f"observation errors: image_sigma must be positive, got {self.image_sigma!r}")
-        put("image_sigma", sig)
-        t = self.tracking
-        if t is not None and not isinstance(t, TrackingModel):
-            t = float(t)
-            if not (math.isfinite(t) and t > 0):
-                raise InputError(f"observation errors: a tracking σ must be positive, got {self.tracking!r}")
-            put("tracking", t)
+        put("image_sigma", _scalar(self.image_sigma, "observation errors: image_sigma"))
+        if self.tracking is not None and not isinstance(self.tracking, TrackingModel):
+            put("tracking", _scalar(self.tracking, "observation errors: a tracking σ"))
         if self.altimeter_sigma is not None:
-            a = float(self.altimeter_sigma)
-            if not (math.isfinite(a) and a > 0):
-                raise InputError(f"observation errors: altimeter_sigma must be positive, "
-                                 f"got {self.altimeter_sigma!r}")
-            put("altimeter_sigma", a)
+            put("altimeter_sigma", _scalar(self.altimeter_sigma, "observation errors: altimeter_sigma"))
         for name in ("attitude_sigma", "control_sigma"):
             v = getattr(self, name)
             if v is not None:
@@ -717,9 +704,8 @@ class Approximations:
 
     def __post_init__(self) -> None:
         for name in ("position_sigma", "attitude_sigma", "point_sigma"):
-            v = getattr(self, name)
-            if v is not None and not (math.isfinite(float(v)) and float(v) >= 0):
-                raise InputError(f"approximations: {name} must be finite and ≥ 0, got {v!r}")
+            if getattr(self, name) is not None:
+                _scalar(getattr(self, name), f"approximations: {name}", zero=True)
 
 
 @dataclass(eq=False)
