@@ -44,14 +44,22 @@ def test_rotation_derivatives_match_finite_differences():
 
 
 def test_rotation_derivatives_vectorised_are_eq_4_1_and_its_derivatives():
-    """The element-by-element M and ∂M of the collinearity hot path against
-    Eq. (4.1) written out, the product R3 R2 R1 and finite differences."""
+    """The element-by-element M and ∂M against Eq. (4.1) written out, the
+    product of the elementary rotations R3 R2 R1 and finite differences."""
     rng = np.random.default_rng(3)
     a = rng.uniform(-np.pi, np.pi, (50, 3))
     a[:, 1] /= 2
     M, dM = rotation_matrix_derivatives(a[:, 0], a[:, 1], a[:, 2])
     assert M.shape == (50, 3, 3) and dM.shape == (50, 3, 3, 3)
-    np.testing.assert_allclose(M, rotation_matrix(a[:, 0], a[:, 1], a[:, 2]), atol=1e-15)
+    def R(axis, t):          # the elementary rotations of M = R3(κ) R2(φ) R1(ω)
+        c, s_ = np.cos(t), np.sin(t)
+        i, j = [(1, 2), (2, 0), (0, 1)][axis]
+        out = np.zeros(t.shape + (3, 3))
+        out[..., axis, axis] = 1.0
+        out[..., i, i] = out[..., j, j] = c
+        out[..., i, j], out[..., j, i] = s_, -s_
+        return out
+    np.testing.assert_allclose(M, R(2, a[:, 2]) @ R(1, a[:, 1]) @ R(0, a[:, 0]), atol=1e-15)
     for i in range(0, 50, 7):
         np.testing.assert_allclose(M[i], eq41_elements(*a[i]), atol=1e-15)
         fd = numerical_jacobian(lambda v: rotation_matrix(*v).ravel(), a[i]).reshape(3, 3, 3)

@@ -16,20 +16,6 @@ from __future__ import annotations
 import numpy as np
 
 
-def _elementary(omega: np.ndarray, phi: np.ndarray, kappa: np.ndarray):
-    co, so = np.cos(omega), np.sin(omega)
-    cp, sp = np.cos(phi), np.sin(phi)
-    ck, sk = np.cos(kappa), np.sin(kappa)
-    one, zero = np.ones_like(co), np.zeros_like(co)
-    R1 = np.stack([np.stack([one, zero, zero], -1), np.stack([zero, co, so], -1),
-                   np.stack([zero, -so, co], -1)], -2)
-    R2 = np.stack([np.stack([cp, zero, -sp], -1), np.stack([zero, one, zero], -1),
-                   np.stack([sp, zero, cp], -1)], -2)
-    R3 = np.stack([np.stack([ck, sk, zero], -1), np.stack([-sk, ck, zero], -1),
-                   np.stack([zero, zero, one], -1)], -2)
-    return R1, R2, R3
-
-
 def rotation_matrix(omega, phi, kappa) -> np.ndarray:
     """M(ω, φ, κ) of Eq. (4.1).
 
@@ -42,8 +28,7 @@ def rotation_matrix(omega, phi, kappa) -> np.ndarray:
     -------
     ndarray, shape (3, 3) or (n, 3, 3)
     """
-    R1, R2, R3 = _elementary(*np.broadcast_arrays(*np.asarray([omega, phi, kappa])))
-    return R3 @ R2 @ R1
+    return rotation_matrix_and_phi_derivative(omega, phi, kappa)[0]
 
 
 def rotation_matrix_and_phi_derivative(omega, phi, kappa) -> tuple[np.ndarray, np.ndarray]:
