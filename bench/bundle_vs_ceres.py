@@ -66,7 +66,7 @@ def run_sapgo(b: Block, xy, st0, pts0) -> dict:
     p.add_observations(image_group(b.photo, b.point, np.zeros(len(b.photo), int), xy,
                                    np.broadcast_to(np.eye(2) * SIGMA ** 2, (len(xy), 2, 2)),
                                    ids=[""] * len(xy)))
-    r = solve(p, sigma0_rtol=None, correction_tol=1e-4)
+    r = solve(p, correction_tol=1e-4)
     t1 = time.perf_counter()
     sd_st, sd_pt = r.std("stations"), r.std("points")
     t2 = time.perf_counter()

@@ -78,7 +78,7 @@ def test_truth_within_three_sigma_over_seeds(block):
     z = []
     for seed in range(6):
         r = adjust(to_block(b, seed=seed, check=check), scale="a priori")
-        assert r.lsq.converged and r.reliable
+        assert r.lsq.converged and r.verdict().level != "not reliable"  # caution: the χ² test errs 5 % of the time
         ids = [int(i) for i in r.point_ids]
         err = np.concatenate([(r.orientation - b.stations).ravel(), (r.points - b.points[ids]).ravel()])
         sd = np.concatenate([r.orientation_std.ravel(), r.points_std.ravel()])
@@ -190,7 +190,9 @@ def test_validity_summary_names_stations_and_points_by_ids(block):
     text = r.validity_text
     noun = "stations" if rows.size > 1 else "station"
     assert f"{noun} {compress_ids(r.photo_ids, rows)} (" in text
-    assert text.startswith("iteration max iterations; σ not reliable by Wong's test")
+    assert text.startswith("Wong's test failed")
+    v = r.verdict()
+    assert v.level == "not reliable" and v.words.startswith("σ NOT reliable: not converged (stopped at the iteration cap)")
     if rows.size >= 3 and np.all(np.diff(rows) == 1):
         assert "–" in text
     prow = np.flatnonzero(r.points_flagged.any(axis=1))
@@ -198,7 +200,7 @@ def test_validity_summary_names_stations_and_points_by_ids(block):
         assert compress_ids(r.point_ids, prow) in text
     assert r.lsq.validity().sum() == int(r.orientation_flagged.sum() + r.points_flagged.sum())
     ok = adjust(to_block(block, seed=5))
-    assert ok.validity_text.startswith("σ reliable by Wong's test")
+    assert ok.validity_text.startswith("Wong's test passed")
 
 
 def test_similarity_generators_leave_image_coordinates_unchanged(small):
@@ -282,7 +284,7 @@ def test_fixed_first_photo_and_station_priors(block):
     for seed in range(3):
         r = adjust(to_block(b, seed=seed, control=[], fix_first=True, stations_sigma=0.5,
                             attitude_sigma=np.radians(10 / 3600)), scale="a priori")
-        assert r.lsq.converged and r.reliable
+        assert r.lsq.converged and r.verdict().level != "not reliable"  # caution: the χ² test errs 5 % of the time
         assert np.all(r.orientation_std[0] == 0) and r.orientation_fixed[0].all()
         assert np.allclose(r.orientation[0], b.stations[0])
         assert np.all(r.orientation_std[1:] > 0)
@@ -361,7 +363,7 @@ def test_surface_observations_give_the_datum(block, tilts):
                                [(far[0], far[1]), (far[0], far[2]), (c, far[2]), (c, far[3]), (c, far[0], far[3])],
                                seed=seed)
         r = adjust(blk, scale="a priori")
-        assert r.lsq.converged and r.reliable
+        assert r.lsq.converged and r.verdict().level != "not reliable"  # caution: the χ² test errs 5 % of the time
         assert r.counts["surface_observations"] == 5 and len(r.surface_residuals) == 5
         assert {r.point_location[r.point_ids.index(str(j))][0] for j in far + [c]} == {"survey points"}
         assert np.all(np.abs(r.surface_residuals / r.surface_sigma) < 4)
@@ -468,7 +470,7 @@ def test_horizontal_and_vertical_control_recover_the_truth(block):
     inside = total = 0
     for seed in range(3):
         r = adjust(hv_block(b, h, v, seed=seed), scale="a priori")
-        assert r.lsq.converged and r.reliable
+        assert r.lsq.converged and r.verdict().level != "not reliable"  # caution: the χ² test errs 5 % of the time
         ids = [int(i) for i in r.point_ids]
         err = np.concatenate([(r.orientation - b.stations).ravel(), (r.points - b.points[ids]).ravel()])
         sd = np.concatenate([r.orientation_std.ravel(), r.points_std.ravel()])

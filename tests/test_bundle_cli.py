@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "block"
 PROJECT = "project.toml"
 
-JSON_KEYS = {"sapgo_version", "command", "project", "title", "units", "scale", "status", "message", "converged",
+JSON_KEYS = {"sapgo_version", "command", "project", "title", "units", "scale", "status", "message", "converged", "verdict",
              "sigma0_predefined", "sigma0_computed", "sigma0_test", "redundancy", "n_observations", "n_unknowns",
              "condition", "counts", "validity", "iterations", "image_residuals_rms", "cameras", "photos", "points",
              "check_points", "surface_observations", "outliers", "warnings"}
@@ -41,15 +41,15 @@ def test_example_end_to_end(tmp_path, capsys):
         "cameras.csv", "check_points.csv", "image_residuals.csv", "iterations.csv", "outliers.csv", "photos.csv",
         "points.csv", "report.txt", "surface_residuals.csv"]
     lines = printed.splitlines()
-    assert lines[5].startswith("VALIDITY: σ reliable by Wong's test")
+    assert lines[5].startswith("VERDICT: σ reliable: converged (all corrections below 0.001·σ")
     order = [next(i for i, l in enumerate(lines) if l.startswith(h)) for h in
-             ("VALIDITY", "ITERATIONS", "EXTERIOR ORIENTATION", "GROUND POINTS", "CHECK POINTS")]
+             ("VERDICT", "ITERATIONS", "EXTERIOR ORIENTATION", "GROUND POINTS", "CHECK POINTS")]
     assert order == sorted(order)
 
     doc = json.loads(js.read_text())
     assert set(doc) == JSON_KEYS
     # Data snooping on every observation (τ: σ0 estimated): none flagged in the example.
-    assert lines[7].startswith("OUTLIERS: τ test") and doc["outliers"]["flagged"] == 0
+    assert lines[11].startswith("OUTLIERS: τ test") and doc["outliers"]["flagged"] == 0
     assert doc["outliers"]["testable"] + 96 == doc["n_observations"]
     rows = list(csv.DictReader((out / "outliers.csv").open()))
     assert len(rows) == doc["n_observations"] and rows[0]["flagged"] == ""

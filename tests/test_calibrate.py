@@ -149,7 +149,7 @@ def test_noisy_calibration_reports_sigma_correlation_and_validity():
     rng = np.random.default_rng(11)
     ang = _angles(interior, orientation, xy) + 2 * ARCSEC * rng.standard_normal(xy.shape)
     r = calibrate(xy + 2e-6 * rng.standard_normal(xy.shape), ang, reseau_sigma=2e-6, angle_sigma=2 * ARCSEC)
-    assert r.converged and r.reliable and "reliable by Wong's test" in r.validity_summary()
+    assert r.converged and r.reliable and r.validity_summary().startswith("Wong's test passed")
     assert r.redundancy == 2 * 81 - 6 and 0.8 < r.sigma0 < 1.2
     assert r.history[0].number == 0 and len(r.history) >= 2
     # The narrow field: principal point and rotation nearly inseparable.
@@ -352,12 +352,14 @@ def test_cli_on_the_example_project(tmp_path, capsys):
     assert main(["calibrate", str(EXAMPLE / "project.toml"), "--out", str(out), "--json", str(js)]) == 0
     printed = capsys.readouterr().out
     assert printed == (out / "report.txt").read_text(encoding="utf-8")
-    assert "VALIDITY: σ reliable by Wong's test" in printed and "x_p–φ +0.9999" in printed
+    assert printed.splitlines()[5].startswith("VERDICT: σ reliable: converged") and "x_p–φ +0.9999" in printed
     assert sorted(p.name for p in out.iterdir()) == ["correlation.csv", "iterations.csv", "parameters.csv",
                                                      "report.txt", "reseau.csv"]
     doc = json.loads(js.read_text())
     api = run_calibration_project(EXAMPLE / "project.toml")
     assert doc["command"] == "calibrate" and doc["converged"] and doc["validity"]["reliable"]
+    assert doc["verdict"]["level"] == "reliable" and [r["rung"] for r in doc["verdict"]["reasons"]] == [
+        "convergence", "redundancy", "sigma0", "wong", "geometry"]
     assert doc["sigma0_computed"] == pytest.approx(api.sigma0, rel=1e-12)
     assert doc["parameters"]["f"]["value"] == pytest.approx(api.value("f") * 1e3, rel=1e-12)
     assert doc["parameters"]["x_p"]["sigma"] == pytest.approx(api.sigma("x_p") * 1e6, rel=1e-12)

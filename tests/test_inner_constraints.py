@@ -63,7 +63,7 @@ def test_all_points_gives_the_pseudo_inverse():
     x0 = p.parameter_sets["points"].values.copy()
     ic = p.set_inner_constraints("points")
     assert ic.names() == ["translation X", "translation Y", "rotation about Z"]
-    r = solve(p, sigma0_rtol=None, correction_tol=1e-10)
+    r = solve(p, correction_tol=1e-10)
     assert r.converged
     assert r.redundancy == 21 - 14 + 3
     N = normal_matrix(p)
@@ -78,7 +78,7 @@ def test_all_points_gives_the_pseudo_inverse():
     p2, _ = distance_network()
     p2.parameter_sets["points"].fixed[0] = True
     p2.parameter_sets["points"].fixed[1, 1] = True   # P1 lies east of P0: its y fixes the rotation
-    r2 = solve(p2, sigma0_rtol=None, correction_tol=1e-10)
+    r2 = solve(p2, correction_tol=1e-10)
     assert r2.sigma0 == pytest.approx(r.sigma0, rel=1e-9)
     assert np.trace(r.N_inv) < np.sum(r2.std("points", "a priori") ** 2)
 
@@ -87,7 +87,7 @@ def test_subset_of_datum_points_is_the_s_transformation():
     p, _ = distance_network()
     sel = ["P1", "P3", "P4", "P6"]
     p.set_inner_constraints("points", points=sel)
-    r = solve(p, sigma0_rtol=None, correction_tol=1e-10)
+    r = solve(p, correction_tol=1e-10)
     N = normal_matrix(p)
     mask = np.zeros((7, 2))
     mask[[1, 3, 4, 6]] = 1.0
@@ -121,7 +121,7 @@ def test_directions_with_orientation_unknowns_and_levenberg_marquardt():
         return p
 
     p = build()
-    r = solve(p, sigma0_rtol=None, correction_tol=1e-10)
+    r = solve(p, correction_tol=1e-10)
     assert r.converged and r.redundancy == st.size + 1 - (2 * n + n) + 3
     N = normal_matrix(p)
     E = np.zeros((3 * n, 3 * n))
@@ -131,7 +131,7 @@ def test_directions_with_orientation_unknowns_and_levenberg_marquardt():
     dx = r.values["points"][:4] - start[:4]
     assert np.all(np.abs(dx.sum(axis=0)) < 1e-9)
     # the same by Levenberg–Marquardt
-    r_lm = solve(build(), method="levenberg-marquardt", sigma0_rtol=None, correction_tol=1e-10)
+    r_lm = solve(build(), method="levenberg-marquardt", correction_tol=1e-10)
     assert r_lm.converged and r_lm.sigma0 == pytest.approx(r.sigma0, rel=1e-7)
     np.testing.assert_allclose(r_lm.values["points"], r.values["points"], atol=1e-7)
 
@@ -140,7 +140,7 @@ def test_three_d_slope_distances_six_parameter_defect():
     p, _ = distance_network(n=6, seed=3, dim=3)
     p.set_inner_constraints("points")
     assert p.n_constraints() == 6
-    r = solve(p, sigma0_rtol=None, correction_tol=1e-10)
+    r = solve(p, correction_tol=1e-10)
     assert r.converged and r.redundancy == 15 - 18 + 6
     np.testing.assert_allclose(r.N_inv, np.linalg.pinv(normal_matrix(p), rcond=1e-12, hermitian=True),
                                rtol=1e-6, atol=1e-13)

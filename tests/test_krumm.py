@@ -145,8 +145,8 @@ def test_free_networks_minimum_trace_over_all_points():
         a, b = net2.ids[0], net2.ids[1]
         net2.fixed = {a: {"x", "y"}, b: {"x"}}
         p2 = krumm_problem(net2)
-        r2 = solve(p2, sigma0_rtol=None, correction_tol=1e-9)
-        result = solve(krumm_problem(net), sigma0_rtol=None, correction_tol=1e-9)
+        r2 = solve(p2, correction_tol=1e-9)
+        result = solve(krumm_problem(net), correction_tol=1e-9)
         assert r2.sigma0 == pytest.approx(result.sigma0, rel=1e-9)
         for g in result.residuals:
             np.testing.assert_allclose(r2.residuals[g], result.residuals[g], atol=1e-9)

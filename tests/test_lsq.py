@@ -279,7 +279,7 @@ def test_two_sets_fixed_components_and_priors_match_dense_solution():
     np.testing.assert_allclose(r_eng, np.real(F(x0.astype(complex))), rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(J_eng, cstep_jacobian(F, x0), rtol=1e-9, atol=1e-9)
 
-    res = solve(prob, sigma0_rtol=None, correction_tol=1e-8)
+    res = solve(prob, correction_tol=1e-8)
     x_ref, r_ref, J_ref = dense_gauss_newton(F, x0)
     red = r_ref.size - x_ref.size
     m0_ref = 0.7 * math.sqrt(r_ref @ r_ref / red)
@@ -383,7 +383,7 @@ def test_block_used_twice_by_one_member_accumulates_jacobian():
     # member (0,0) with q0.Y fixed: only 2·q0.X on the one free column
     np.testing.assert_allclose(J[0], [2 * Q0[0, 0] / 0.01, 0, 0, 0, 0], rtol=1e-12, atol=0)
 
-    res = solve(prob, sigma0_rtol=None, correction_tol=1e-9)
+    res = solve(prob, correction_tol=1e-9)
     x_ref, r_ref, J_ref = dense_gauss_newton(F, x0)
     assert res.converged
     np.testing.assert_allclose(res.x, x_ref, atol=1e-10)
@@ -630,10 +630,10 @@ def _exp_fit(start=(1.5, -0.4), sigma0=1.0, seed=21):
 def test_iteration_history_and_sigma0_rule():
     prob, cost = _exp_fit(sigma0=0.5)
     x0 = prob.get_vector().copy()
-    res = solve(prob)
+    res = solve(prob, stop="wong1974")
     h = res.history
     assert res.status == "converged" and res.converged
-    assert "σ0 changed by less than 0.01·σ0" in res.message
+    assert "σ0 changed by less than 0.01·σ0" in res.message and "wong1974" in res.message
     assert h[0].number == 0 and h[0].corrections is None
     assert h[0].cost == pytest.approx(cost(x0), rel=1e-12)
     red = T.size - 2
@@ -658,7 +658,7 @@ def test_iteration_history_and_sigma0_rule():
     # iteration where it holds: m0 runs 10.2, 1.00, 0.5446, 0.5444, ...
     stops = {}
     for rtol in (5.0, 0.6, 0.01, 1e-9):
-        rr = solve(_exp_fit(sigma0=0.5)[0], sigma0_rtol=rtol, correction_tol=None)
+        rr = solve(_exp_fit(sigma0=0.5)[0], stop="wong1974", sigma0_rtol=rtol)
         assert rr.status == "converged"
         d = np.abs(np.diff([it.sigma0 for it in rr.history]))
         assert d[-1] < rtol * 0.5 and np.all(d[:-1] >= rtol * 0.5), (rtol, d)
@@ -678,18 +678,18 @@ def prob_J(ab):
 
 
 def test_correction_tol_rule_and_max_iterations():
-    res = solve(_exp_fit()[0], sigma0_rtol=None, correction_tol=1e-6)
+    res = solve(_exp_fit()[0], correction_tol=1e-6)
     assert res.status == "converged"
     assert "all corrections below 1e-06·σ" in res.message
     ratios = [it.max_correction_ratio for it in res.history[1:]]
     assert ratios[-1] < 1e-6 and all(q >= 1e-6 for q in ratios[:-1])
-    ref = solve(_exp_fit()[0], sigma0_rtol=None, correction_tol=1e-12, max_iterations=100)
+    ref = solve(_exp_fit()[0], correction_tol=1e-12, max_iterations=100)
     np.testing.assert_allclose(res.x, ref.x, rtol=0, atol=1e-6 * np.sqrt(np.diag(ref.covariance())).max())
     assert not res.validity().any()
 
-    lim = solve(_exp_fit()[0], sigma0_rtol=None, correction_tol=None, max_iterations=2)
+    lim = solve(_exp_fit()[0], correction_tol=1e-300, max_iterations=2)
     assert lim.status == "max_iterations" and not lim.converged
-    assert "(2)" in lim.message
+    assert "(2)" in lim.message and lim.message.startswith("not converged")
     assert len(lim.history) == 3 and lim.iterations == 2
     np.testing.assert_allclose(lim.x, np.array([1.5, -0.4]) + lim.history[1].corrections
                                + lim.history[2].corrections, rtol=1e-14)
@@ -722,7 +722,9 @@ def test_gauss_newton_oscillates_on_atan():
     assert np.all(np.sign(xs[1:]) == -np.sign(xs[:-1]))   # alternating
     assert np.all(np.abs(np.diff(np.abs(xs))) > 0)
     assert abs(res.x[0]) > 100
-    assert res.validity_summary().startswith("iteration oscillating; ")
+    # Wong's test alone passes here (σ is huge out at x > 100); the verdict does not.
+    v = res.verdict()
+    assert v.level == "not reliable" and v.words.startswith("σ NOT reliable: not converged (oscillating)")
 
 
 def test_levenberg_marquardt_converges_on_atan():
@@ -773,8 +775,8 @@ def test_levenberg_marquardt_on_linear_problem_equals_gauss_newton():
         p.add_observations(ObservationGroup("o", l, cov, [("b", np.zeros(6, int))], linear_model(B),
                                             [str(i) for i in range(6)], ("u", "w")))
         return p
-    gn = solve(build(), sigma0_rtol=None, correction_tol=1e-10)
-    lm = solve(build(), method="levenberg-marquardt", sigma0_rtol=None, correction_tol=1e-10)
+    gn = solve(build(), correction_tol=1e-10)
+    lm = solve(build(), method="levenberg-marquardt", correction_tol=1e-10)
     assert lm.converged
     np.testing.assert_allclose(lm.x, gn.x, atol=1e-9)
     np.testing.assert_allclose(lm.covariance(), gn.covariance(), rtol=1e-9)
@@ -815,7 +817,7 @@ def _validity_problem():
 
 
 def test_wong_validity_flags_large_last_correction():
-    res = solve(_validity_problem(), sigma0_rtol=None, correction_tol=None, max_iterations=1)
+    res = solve(_validity_problem(), max_iterations=1)
     assert res.labels == ["ab[c].a", "ab[c].b", "lin[k].v"]
     dx = res.last_correction
     np.testing.assert_array_equal(dx, res.history[1].corrections)
@@ -831,8 +833,7 @@ def test_wong_validity_flags_large_last_correction():
         assert ratio[0] > 3 and ratio[1] > 3
         np.testing.assert_array_equal(res.validity(scale), flags)
         summary = res.validity_summary(scale)
-        assert summary.startswith("iteration max iterations; ")
-        assert f"NOT reliable for {sum(flags)} of 3" in summary
+        assert f"Wong's test failed for {sum(flags)} of 3" in summary
         assert "ab[c].a" in summary and "ab[c].b" in summary
         assert ("lin[k].v" in summary) == flags[2]
     np.testing.assert_array_equal(res.validity(), expected["a posteriori"])
@@ -844,7 +845,8 @@ def test_wong_validity_passes_when_converged():
     ratio = np.abs(res.last_correction) / np.sqrt(np.diag(res.covariance()))
     assert np.all(ratio < 0.1)
     assert not res.validity().any() and not res.validity("a priori").any()
-    assert res.validity_summary().startswith("σ reliable by Wong's test")
+    assert res.validity_summary().startswith("Wong's test passed")
+    assert res.verdict().reliable, res.verdict().words
     assert not res.warnings
 
 

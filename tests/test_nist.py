@@ -39,7 +39,7 @@ FIT_RTOL = 1e-6  # residual sum of squares and residual standard deviation
 #: Rounding-limited datasets: (sd rtol, RSS and residual-sd rtol). See the module docstring.
 LOOSE = {"Lanczos1": (1e-2, 1e-2)}
 
-LM = dict(method="levenberg-marquardt", sigma0_rtol=None, correction_tol=1e-10, max_iterations=10_000)
+LM = dict(method="levenberg-marquardt", correction_tol=1e-10, max_iterations=10_000)
 
 #: Starting points the engine's Levenberg–Marquardt does not get from. Both were
 #: tried with 10 000 iterations and with plain Gauss–Newton (which fails at once).
@@ -149,7 +149,7 @@ def test_lower_difficulty_set():
 def test_gauss_newton_from_start2_on_lower_difficulty(name):
     """Undamped Gauss–Newton, every correction applied, gets the same answer."""
     nist = _nist(name)
-    gn = solve(build_problem(nist, 2), method="gauss-newton", sigma0_rtol=None,
+    gn = solve(build_problem(nist, 2), method="gauss-newton",
                correction_tol=1e-10, max_iterations=100)
     assert gn.converged, gn.message
     assert all(it.damping == 0.0 for it in gn.history)

@@ -255,7 +255,7 @@ def test_resection_by_angles_directions_azimuth_distance():
     r = direction(truth[[2, 2]], truth[[3, 0]], np.full((2, 1), o))[0][:, 0]
     p.add_parameters("orientations", [[0.6]])
     p.add_observations(direction_group([2, 2], [3, 0], [0, 0], r, 1e-5))
-    res = solve(p, sigma0_rtol=None, correction_tol=1e-10)
+    res = solve(p, correction_tol=1e-10)
     assert res.converged
     np.testing.assert_allclose(res.values["points"][3], truth[3], atol=1e-8)
     assert res.values["orientations"][0, 0] == pytest.approx(o, abs=1e-10)
@@ -275,7 +275,7 @@ def test_3d_intersection_by_slope_distances_vertical_angles_levelling():
     p.add_observations(vertical_angle_group(fr, to, vertical_angle(pts[fr], pts[to], 1.5, 1.2, zenith=True)[0][:, 0],
                                             1e-5, zenith=True, from_dh=1.5, to_dh=1.2))
     p.add_observations(height_difference_group([0], [3], [80.0], 0.001))
-    res = solve(p, sigma0_rtol=None, correction_tol=1e-10)
+    res = solve(p, correction_tol=1e-10)
     assert res.converged
     np.testing.assert_allclose(res.values["points"][3], pts[3], atol=1e-8)
 

@@ -108,7 +108,7 @@ def test_space_resection_recovers_exact_orientation():
     p.add_parameters("cameras", io, fixed=True)
     p.add_observations(image_group(np.zeros(8, int), np.arange(8), np.zeros(8, int), xy,
                                    np.broadcast_to(np.eye(2) * 25e-12, (8, 2, 2)), ids=[str(i) for i in range(8)]))
-    r = solve(p, sigma0_rtol=None, correction_tol=1e-10)
+    r = solve(p, correction_tol=1e-10)
     assert r.converged
     assert np.allclose(r.values["stations"], truth, rtol=0, atol=1e-7)
 
@@ -130,7 +130,7 @@ def test_space_intersection_sigma_matches_monte_carlo():
         p.add_parameters("cameras", io, fixed=True)
         p.add_observations(image_group([0, 1], [0, 0], [0, 0], xy0 + rng.normal(0, sigma, (2, 2)),
                                        np.broadcast_to(np.eye(2) * sigma ** 2, (2, 2, 2)), ids=["a", "b"]))
-        r = solve(p, sigma0_rtol=None, correction_tol=1e-8)
+        r = solve(p, correction_tol=1e-8)
         est.append(r.values["points"][0])
         if k == 0:
             sd = r.std("points", "a priori")[0]
@@ -151,8 +151,8 @@ def test_block_truth_within_three_sigma_and_schur_equals_dense():
         inside += int(np.sum(np.abs(err) <= 3 * sd))
         total += err.size
     assert inside / total >= 0.99
-    dense = solve(block_problem(b, seed=3, eliminate=False)[0], sigma0_rtol=None, correction_tol=1e-9)
-    schur = solve(block_problem(b, seed=3, eliminate=True)[0], sigma0_rtol=None, correction_tol=1e-9)
+    dense = solve(block_problem(b, seed=3, eliminate=False)[0], correction_tol=1e-9)
+    schur = solve(block_problem(b, seed=3, eliminate=True)[0], correction_tol=1e-9)
     np.testing.assert_allclose(schur.x, dense.x, rtol=1e-9, atol=1e-9)
     sd_d, sd_s = dense.std("points"), schur.std("points")
     np.testing.assert_allclose(sd_s, sd_d, rtol=1e-9)
@@ -166,6 +166,6 @@ def test_range_group_in_an_adjustment():
     p.add_parameters("stations", st + [[0, 0, 7.0, 0, 0, 0]], fixed=np.array([[True] * 2 + [False] + [True] * 3]))
     p.add_parameters("points", np.zeros((1, 3)), fixed=True)
     p.add_observations(range_group([0], [0], [1000.0], 3.0, ids=["r"]))
-    r = solve(p, sigma0_rtol=None, correction_tol=1e-10)
+    r = solve(p, correction_tol=1e-10)
     assert r.values["stations"][0, 2] == pytest.approx(1000.0)
     assert r.std("stations", "a priori")[0, 2] == pytest.approx(3.0)

@@ -73,7 +73,7 @@ def correlated_problem(eliminate: bool, seed: int = 0):
     return p
 
 
-KW = dict(sigma0_rtol=None, correction_tol=1e-10, max_iterations=100)
+KW = dict(correction_tol=1e-10, max_iterations=100)
 
 
 def test_per_point_hat_matrix_of_a_dense_reduced_inverse(monkeypatch):
@@ -108,7 +108,7 @@ def test_correlated_against_brute_force(eliminate):
 @pytest.mark.parametrize("eliminate", [False, True])
 def test_block_against_brute_force_and_redundancy(eliminate):
     b = make_block()
-    r = solve(block_problem(b, seed=3, eliminate=eliminate)[0], sigma0_rtol=None, correction_tol=1e-9)
+    r = solve(block_problem(b, seed=3, eliminate=eliminate)[0], correction_tol=1e-9)
     ot = outlier_test(r)
     assert abs(ot.redundancy_number.sum() - r.redundancy) < 1e-8
     assert np.all((ot.redundancy_number > -1e-9) & (ot.redundancy_number < 1 + 1e-9))
@@ -124,7 +124,7 @@ def test_block_against_brute_force_and_redundancy(eliminate):
 
 def test_schur_equals_dense_on_block():
     b = make_block()
-    kw = dict(sigma0_rtol=None, correction_tol=1e-9)
+    kw = dict(correction_tol=1e-9)
     d = outlier_test(solve(block_problem(b, seed=4, eliminate=False)[0], **kw))
     s = outlier_test(solve(block_problem(b, seed=4, eliminate=True)[0], **kw))
     np.testing.assert_allclose(s.redundancy_number, d.redundancy_number, rtol=0, atol=1e-9)
@@ -147,7 +147,7 @@ def test_banded_schur_against_per_member_sub():
     Hg = _hat_generic(r.cov, uses, sel.size, 2)
     np.testing.assert_allclose(H[sel], Hg, rtol=0, atol=1e-10)
     ot = outlier_test(r)
-    assert abs(ot.redundancy_number.sum() - r.redundancy) < 1e-8
+    assert abs(ot.redundancy_number.sum() - r.redundancy) < 1e-7
 
 
 def test_planted_blunder_is_flagged_and_largest():

@@ -40,7 +40,7 @@ def threed_like(eliminate: bool, rng_seed: int = 0, fixed_ground: bool = False, 
 @pytest.mark.parametrize("method", ["gauss-newton", "levenberg-marquardt"])
 @pytest.mark.parametrize("variant", [{}, {"fixed_ground": True}, {"weighted_scale": True, "fixed_ground": True}])
 def test_schur_equals_dense(method, variant):
-    kw = dict(method=method, sigma0_rtol=None, correction_tol=1e-10, max_iterations=100)
+    kw = dict(method=method, correction_tol=1e-10, max_iterations=100)
     dense = solve(threed_like(False, **variant), **kw)
     schur = solve(threed_like(True, **variant), **kw)
     assert dense.converged and schur.converged
@@ -52,9 +52,9 @@ def test_schur_equals_dense(method, variant):
         # Damped paths differ and stop where the cost no longer resolves a
         # step: the two minima agree far inside σ.
         assert np.all(np.abs(schur.x - dense.x) <= 1e-4 * np.sqrt(np.diag(Cd)))
-        dense = solve(threed_like(False, **variant), method="gauss-newton", sigma0_rtol=None,
+        dense = solve(threed_like(False, **variant), method="gauss-newton",
                       correction_tol=1e-10, max_iterations=100)
-        schur = solve(threed_like(True, **variant), method="gauss-newton", sigma0_rtol=None,
+        schur = solve(threed_like(True, **variant), method="gauss-newton",
                       correction_tol=1e-10, max_iterations=100)
         Cd, Cs = dense.covariance(), schur.covariance()
     np.testing.assert_allclose(Cs, Cd, rtol=1e-9, atol=1e-9 * np.abs(Cd).max())
@@ -106,7 +106,7 @@ def test_blocks_touched_twice_per_member_stay_reduced():
         p = block_problem(b, seed=4, eliminate=elim)[0]
         p.add_observations(slope_distance_group(pairs[:, 0], pairs[:, 1], length, np.array([0.01, 0.01]),
                                                 name="scale bars", ids=["a", "b"]))
-        res.append(solve(p, sigma0_rtol=None, correction_tol=1e-8))
+        res.append(solve(p, correction_tol=1e-8))
     dense, schur = res
     assert dense.converged and schur.converged and schur.redundancy == dense.redundancy
     sd = np.sqrt(dense.variances())
@@ -138,7 +138,7 @@ def test_cholesky_and_eigendecomposition_paths_agree(monkeypatch):
 
     from sapgo.lsq import _linear
     b = make_block(strips=2, photos=6)
-    kw = dict(sigma0_rtol=None, correction_tol=1e-9)
+    kw = dict(correction_tol=1e-9)
     monkeypatch.setattr(_linear.SchurSystem, "EIGH_LIMIT", 10 ** 6)
     by_eigh = solve(block_problem(b, seed=2)[0], **kw)
     monkeypatch.setattr(_linear.SchurSystem, "EIGH_LIMIT", 0)
@@ -161,7 +161,7 @@ def test_banded_reduced_system_agrees_with_eigendecomposition(monkeypatch):
 
     from sapgo.lsq import _linear
     b = make_block(strips=6, photos=20, spacing_px=4)
-    kw = dict(sigma0_rtol=None, correction_tol=1e-9)
+    kw = dict(correction_tol=1e-9)
     monkeypatch.setattr(_linear.SchurSystem, "EIGH_LIMIT", 10 ** 6)
     ref = solve(block_problem(b, seed=5)[0], **kw)
     monkeypatch.setattr(_linear.SchurSystem, "EIGH_LIMIT", 0)
@@ -213,7 +213,7 @@ def test_sigma_reused_far_from_convergence_and_exact_where_it_decides(monkeypatc
 
     from sapgo.lsq import _linear
     b = make_block(strips=6, photos=20, spacing_px=4)
-    kw = dict(sigma0_rtol=None, correction_tol=1e-6)
+    kw = dict(correction_tol=1e-6)
     monkeypatch.setattr(_linear.SchurSystem, "EIGH_LIMIT", 0)
     lazy = solve(block_problem(b, seed=3, start_noise=2.0)[0], **kw)
     monkeypatch.setattr(_linear.SchurSystem, "cheap_covariance", True)

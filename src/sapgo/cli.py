@@ -32,6 +32,7 @@ import numpy as np
 
 from . import __version__
 from .errors import InputError, SapgoError
+from .io.stopping import add_stopping_arguments, stopping_overrides
 
 
 def _finish(args: argparse.Namespace, report: str, json_text: str, tables: dict[str, str | bytes]) -> int:
@@ -47,7 +48,7 @@ def _cmd_threed(args: argparse.Namespace) -> int:
 
     project = load_threed_project(args.project)
     overrides = {"scale": "a priori"} if args.a_priori else {}
-    result = run_threed_project(project, **overrides)
+    result = run_threed_project(project, **overrides, **stopping_overrides(args))
     summary = threed_summary(project, result)
     report = threed_text_report(summary, corrections=args.corrections)
     tables = {"report.txt": report, **threed_csv_tables(summary)}
@@ -67,7 +68,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     sim = run_threed_simulation(
         setup, cases=args.cases, seed=args.seed,
         scale=None if args.scale is None else args.scale * setup.model_factor / setup.ground_factor,
-        rotation=None if args.rotation is None else np.radians(args.rotation))
+        rotation=None if args.rotation is None else np.radians(args.rotation), **stopping_overrides(args))
     summary = simulation_summary(setup, sim)
     report = simulation_text_report(summary)
     tables = {"simulation_report.txt": report, "simulation_cases.csv": simulation_csv(setup, sim)}
@@ -96,7 +97,7 @@ def _cmd_adjust(args: argparse.Namespace) -> int:
 
     project = load_bundle_project(args.project)
     overrides = {"scale": "a priori"} if args.a_priori else {}
-    result = run_bundle_project(project, **overrides)
+    result = run_bundle_project(project, **overrides, **stopping_overrides(args))
     summary = bundle_summary(project, result)
     report = bundle_text_report(summary, corrections=args.corrections)
     tables = {"report.txt": report, **bundle_csv_tables(summary, result, project)}
@@ -110,7 +111,7 @@ def _cmd_network(args: argparse.Namespace) -> int:
     from .lsq import solve
 
     net = read_krumm(args.file)
-    res = solve(krumm_problem(net), max_iterations=args.max_iterations)
+    res = solve(krumm_problem(net), **stopping_overrides(args))
     summary = network_summary(net, res)
     report = network_text_report(summary)
     return _finish(args, report, to_json(summary), {"report.txt": report})
@@ -157,6 +158,10 @@ def _cmd_study(args: argparse.Namespace) -> int:
         study = load_study(args.experiment)
         changes = {k: v for k, v in (("cases", args.cases), ("seed", args.seed), ("scale", scale)) if v is not None}
         study = replace(study, **changes) if changes else study
+    solver = stopping_overrides(args)
+    if solver:
+        from dataclasses import replace as _replace
+        study = _replace(study, **solver)
     result = run_study(study, workers=args.workers, scheduler=args.scheduler,
                        progress=None if not args.quiet else False)
     summary = rep.study_summary(result)
@@ -183,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--a-priori", action="store_true", help="report σ from the stated σ alone (σ0²N⁻¹ with the "
                    "predefined σ0) instead of scaled by the computed σ0")
     t.add_argument("--quiet", action="store_true", help="do not print the report")
+    add_stopping_arguments(t)
     t.set_defaults(func=_cmd_threed)
 
     s = sub.add_parser("threed-simulate", help="predict orientation accuracy by simulation and check σ "
@@ -198,6 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="DIR", help="write simulation_report.txt and simulation_cases.csv into DIR")
     s.add_argument("--json", metavar="PATH", help="write the summary as JSON")
     s.add_argument("--quiet", action="store_true")
+    add_stopping_arguments(s)
     s.set_defaults(func=_cmd_simulate)
 
     f = sub.add_parser("surface", help="uncertainty in the orientation of a surface defined by points "
@@ -221,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--a-priori", action="store_true", help="report σ from the stated σ alone (σ0²N⁻¹ with the "
                    "predefined σ0) instead of scaled by the computed σ0")
     a.add_argument("--quiet", action="store_true", help="do not print the report")
+    add_stopping_arguments(a)
     a.set_defaults(func=_cmd_adjust)
     m = sub.add_parser("simulate", help="Monte Carlo study of SAPGO-A on DTAGEN strips: predicted σ against "
                        "true errors (the seeds' experiments, or a study manifest)")
@@ -249,6 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", metavar="DIR", help="write report.txt, CSV tables, summary.json and plots into DIR")
     m.add_argument("--json", metavar="PATH", help="write the summary as JSON")
     m.add_argument("--quiet", action="store_true", help="no report, no progress bar")
+    add_stopping_arguments(m, max_iterations=30)
     m.set_defaults(func=_cmd_study)
 
     from .io.slope_project import add_parser as add_slope_parser
@@ -257,10 +266,10 @@ def build_parser() -> argparse.ArgumentParser:
     k = sub.add_parser("network", help="adjust a geodetic network given in the Krumm format "
                        "(distances, angles, directions, azimuths, heights; fixed or free datum)")
     k.add_argument("file", help="network file (Krumm format, as used by GNU Gama's krumm2gama-local)")
-    k.add_argument("--max-iterations", type=int, default=50)
     k.add_argument("--out", metavar="DIR", help="write report.txt into DIR")
     k.add_argument("--json", metavar="PATH", help="write the results as JSON")
     k.add_argument("--quiet", action="store_true")
+    add_stopping_arguments(k)
     k.set_defaults(func=_cmd_network)
 
     from .io.calibration_project import add_parser as add_calibrate_parser

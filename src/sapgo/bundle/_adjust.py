@@ -16,7 +16,7 @@ includes the uncertainty of those orientations.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import functools
 
@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import InputError, RankDeficiencyError
 from ..geometry import rotation_matrix
 from ..geometry.camera import collinearity
-from ..lsq import LeastSquaresResult, Problem, Scale, SCALES, solve, whitener
+from ..lsq import LeastSquaresResult, Problem, Scale, SCALES, Stop, Verdict, solve, whitener
 from ..observations import (azimuth_group, height_difference_group, horizontal_angle_group,
                             horizontal_distance_group, slope_distance_group, vertical_angle_group)
 from ..observations.attitude import attitude_group
@@ -126,6 +126,9 @@ class BundleResult:
     validity_text : str
         Wong's test in words by station, point and camera ids.
     notes : list of str
+    geometry : list of str
+        Weak directions of the block, in words (:func:`weak_geometry`); empty
+        when none was found.
     """
 
     lsq: LeastSquaresResult
@@ -181,6 +184,7 @@ class BundleResult:
     counts: dict[str, int]
     validity_text: str
     notes: list[str] = field(default_factory=list)
+    geometry: list[str] = field(default_factory=list)
 
     @property
     def sigma0(self) -> float:
@@ -204,11 +208,15 @@ class BundleResult:
         pts = np.array([take(index[s][b]) for s, b in self.point_location]).reshape(-1, 3)
         return take(index[STATIONS]), pts, take(index[CAMERAS])
 
+    def verdict(self, **kw: Any) -> Verdict:
+        """The verdict ladder (:func:`sapgo.lsq.verdict`) with the block's weak geometry."""
+        return self.lsq.verdict(self.scale, geometry=self.geometry, **kw)
+
     @property
     def reliable(self) -> bool:
-        """Converged and every last correction below its σ (Wong 1974, §3.3.3)."""
-        return self.lsq.converged and not (self.orientation_flagged.any() or self.points_flagged.any()
-                                           or self.interior_flagged.any())
+        """Every rung of the verdict ladder passed: converged, σ0 consistent,
+        every last correction below its σ (Wong 1974, §3.3.3), no weak geometry."""
+        return self.verdict().reliable
 
 
 # ---------------------------------------------------------------------------
@@ -357,7 +365,6 @@ def validity_words(lsq: LeastSquaresResult, groups: list[tuple[str, str, list[st
     ("station", "stations"), the block ids in input order, the flagged mask
     (n_blocks, size) and the component names.
     """
-    head = "" if lsq.converged else f"iteration {lsq.status.replace('_', ' ')}; "
     parts = []
     total = 0
     for one, many, ids, flagged, comps in groups:
@@ -370,7 +377,7 @@ def validity_words(lsq: LeastSquaresResult, groups: list[tuple[str, str, list[st
     if not parts:
         return lsq.validity_summary(scale)
     text = parts[0] if len(parts) == 1 else "; ".join(parts[:-1]) + " and " + parts[-1]
-    return (head + f"σ not reliable by Wong's test (last correction exceeds σ in {total} of {lsq.n_unknowns} "
+    return (f"Wong's test failed (last correction exceeds σ in {total} of {lsq.n_unknowns} "
             f"unknowns) for {text}")
 
 
@@ -445,7 +452,7 @@ def _check_block(block: BlockInput) -> None:
 
 def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
            method: Literal["gauss-newton", "levenberg-marquardt"] = "gauss-newton", max_iterations: int = 50,
-           sigma0_rtol: float | None = 0.01, correction_tol: float | None = 1e-3,
+           stop: Stop = "corrections", correction_tol: float = 1e-3, sigma0_rtol: float = 0.01,
            rcond: float = 1e-12) -> BundleResult:
     """Adjust a photogrammetric block with its geodetic and auxiliary data.
 
@@ -456,8 +463,10 @@ def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
     scale : {"a posteriori", "a priori"}
         Scaling of the reported σ: by the computed σ0 (as SAPGO-A printed
         them) or by the predefined one.
-    method, max_iterations, sigma0_rtol, correction_tol, rcond
-        Passed to :func:`sapgo.lsq.solve`.
+    method, max_iterations, stop, correction_tol, sigma0_rtol, rcond
+        Passed to :func:`sapgo.lsq.solve`: by default the iteration stops when
+        every correction is below ``correction_tol``·σ; ``stop="wong1974"``
+        is the seeds' rule.
 
     Returns
     -------
@@ -618,8 +627,8 @@ def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
         return f"camera {cams[b].id} ({c})"
 
     try:
-        res = solve(problem, method=method, max_iterations=max_iterations, sigma0_rtol=sigma0_rtol,
-                    correction_tol=correction_tol, rcond=rcond)
+        res = solve(problem, method=method, max_iterations=max_iterations, stop=stop,
+                    correction_tol=correction_tol, sigma0_rtol=sigma0_rtol, rcond=rcond)
     except RankDeficiencyError as exc:
         places = [("photo", p.id, problem.parameter_sets[STATIONS].values[k, :3]) for k, p in enumerate(photos)]
         places += [("point", adj[k].id, problem.parameter_sets[s].values[b]) for k, (s, b) in enumerate(location)

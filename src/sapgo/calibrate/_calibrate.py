@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import InputError, RankDeficiencyError
 from ..geometry import angles_from_matrix
-from ..lsq import Iteration, LeastSquaresResult, ObservationGroup, Problem, Scale, solve
+from ..lsq import Iteration, LeastSquaresResult, ObservationGroup, Problem, Scale, Stop, solve
 from ..threed import ParameterSpec
 from ._model import DISTORTION, ORIENTATION, angle_model, interior_components, unit_vector
 
@@ -163,21 +163,27 @@ class CalibrationResult:
         """Unknowns whose last correction exceeds σ (Wong's test), by readable name."""
         return [readable_label(self.lsq.labels[i]) for i in np.flatnonzero(self.lsq.validity(self.scale))]
 
+    def verdict(self, **kw):
+        """The verdict ladder (:func:`sapgo.lsq.verdict`), Wong's test in this report's names."""
+        v = self.lsq.verdict(self.scale, **kw)
+        from dataclasses import replace
+        return replace(v, reasons=tuple(replace(r, text=self.validity_summary()) if r.rung == "wong" else r
+                                        for r in v.reasons))
+
     @property
     def reliable(self) -> bool:
-        return self.converged and not self.flagged()
+        """Every rung of the verdict ladder passed."""
+        return self.verdict().reliable
 
     def validity_summary(self) -> str:
         """Wong's test in one sentence, naming parameters as the report does."""
         lsq = self.lsq
-        head = "" if lsq.converged else f"iteration {lsq.status.replace('_', ' ')}; "
         names = self.flagged()
         if not names:
-            return head + ("σ reliable by Wong's test: every last correction is below its standard error"
-                           if lsq.iterations else "no iteration was made")
+            return lsq.validity_summary(self.scale)
         shown = ", ".join(names[:12]) + (f", … ({len(names) - 12} more)" if len(names) > 12 else "")
-        return head + (f"σ NOT reliable for {len(names)} of {lsq.n_unknowns} unknowns (last correction exceeds σ): "
-                       + shown)
+        return (f"Wong's test failed for {len(names)} of {lsq.n_unknowns} unknowns (last correction exceeds σ): "
+                + shown)
 
 
 def readable_label(label: str) -> str:
@@ -302,8 +308,8 @@ def calibrate(reseau: np.ndarray, angles: np.ndarray, *, reseau_sigma, angle_sig
               parameters: Mapping[str, ParameterSpec] | None = None, sigma0: float = 1.0,
               scale: Scale = "a posteriori",
               method: Literal["gauss-newton", "levenberg-marquardt"] = "gauss-newton",
-              max_iterations: int = 50, sigma0_rtol: float | None = 0.01,
-              correction_tol: float | None = 1e-6, eliminate: bool = True) -> CalibrationResult:
+              max_iterations: int = 50, stop: Stop = "corrections", correction_tol: float = 1e-3,
+              sigma0_rtol: float = 0.01, eliminate: bool = True) -> CalibrationResult:
     """Calibrate a camera from goniometer directions to its reseau points.
 
     Parameters
@@ -332,9 +338,9 @@ def calibrate(reseau: np.ndarray, angles: np.ndarray, *, reseau_sigma, angle_sig
         computed m0 is then the ratio of the actual scatter to the stated σ.
     scale : {"a posteriori", "a priori"}
         Scaling of the reported σ (the seeds' programs: a posteriori).
-    method, max_iterations, sigma0_rtol, correction_tol
-        Passed to :func:`sapgo.lsq.solve` (the seeds' rule: σ0 changes by
-        less than 0.01 σ0).
+    method, max_iterations, stop, correction_tol, sigma0_rtol
+        Passed to :func:`sapgo.lsq.solve` (by default: every correction below
+        0.001 σ; ``stop="wong1974"``: σ0 changes by less than 0.01 σ0).
     eliminate : bool
         Eliminate the reseau coordinates block by block (Brown's reduction;
         default) or solve the full system densely (identical results).
@@ -440,7 +446,7 @@ def calibrate(reseau: np.ndarray, angles: np.ndarray, *, reseau_sigma, angle_sig
                               name=f"{set_name} parameters")
     try:
         res = solve(problem, method=method, max_iterations=max_iterations,
-                    sigma0_rtol=sigma0_rtol, correction_tol=correction_tol)
+                    stop=stop, sigma0_rtol=sigma0_rtol, correction_tol=correction_tol)
     except RankDeficiencyError as exc:
         groups = []
         for direction_ in exc.null_space:

@@ -151,10 +151,10 @@ def simulate_calibration(*, angle_sigma: float = float(arcsec_to_rad(2.0)), rese
         Distortion terms to adjust (``()``, ``("k1",)``, ``("k1", "k2")``).
     distortion_truth : their true values (default zero) [m⁻², m⁻⁴].
     **options
-        ``method``, ``max_iterations``, ``sigma0_rtol``, ``correction_tol``,
+        ``method``, ``max_iterations``, ``stop``, ``sigma0_rtol``, ``correction_tol``,
         ``eliminate`` of :func:`sapgo.calibrate.calibrate`.
     """
-    bad = set(options) - {"method", "max_iterations", "sigma0_rtol", "correction_tol", "eliminate"}
+    bad = set(options) - {"method", "max_iterations", "stop", "sigma0_rtol", "correction_tol", "eliminate"}
     if bad:
         raise TypeError(f"unexpected keyword argument(s) {sorted(bad)}")
     if cases < 1:

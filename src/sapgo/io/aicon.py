@@ -41,6 +41,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .report import verdict_lines
+from .stopping import add_stopping_arguments, stopping_overrides
 from ..errors import InputError
 from ..lsq import LeastSquaresResult, Problem, solve
 from ..observations.aicon_camera import CAMERA_COMPONENTS, STATION_COMPONENTS, aicon_image_group
@@ -534,7 +536,7 @@ REPORT_NAMES = {"ck": "Ck", "xh": "Xh", "yh": "Yh", "A1": "A1", "A2": "A2", "A3"
 def adjust_block(ap: AiconProblem, **solve_kw: Any) -> tuple[LeastSquaresResult, float]:
     """Solve; returns the result and the wall time [s]."""
     t0 = time.perf_counter()
-    kw = {"max_iterations": 30, "sigma0_rtol": 1e-4, "correction_tol": 1e-3}
+    kw = {"max_iterations": 30}
     kw.update(solve_kw)
     res = solve(ap.problem, **kw)
     return res, time.perf_counter() - t0
@@ -592,6 +594,7 @@ def aicon_summary(block: AiconBlock, ap: AiconProblem, res: LeastSquaresResult, 
         "sigma0_apriori": res.sigma0_apriori, "sigma0": res.sigma0,
         "rms_vx": float(np.sqrt(np.mean(v[:, 0] ** 2))), "rms_vy": float(np.sqrt(np.mean(v[:, 1] ** 2))),
         "max_abs_v": float(np.abs(v).max()),
+        "verdict": res.verdict(outliers=ot).as_dict(),
         "validity": res.validity_summary(),
         "cameras": cams,
         "images": [{"id": k, "values": res.values["stations"][j].tolist(), "sigma": sst[j].tolist(),
@@ -610,7 +613,8 @@ def aicon_summary(block: AiconBlock, ap: AiconProblem, res: LeastSquaresResult, 
 
 
 def aicon_text_report(s: dict[str, Any]) -> str:
-    out = [f"sapgo aicon — self-calibrating bundle adjustment of {s['block']}",
+    out = [f"sapgo aicon — self-calibrating bundle adjustment of {s['block']}", "",
+           verdict_lines({"verdict": s["verdict"]}).rstrip("\n"), "",
            f"status: {s['status']} ({s['message']}), {s['iterations']} iterations, {s['seconds']:.1f} s",
            f"observations {s['n_observations']} ({s['n_image_points']} image points, "
            f"{len(s['scale_bars'])} scale bar(s)), unknowns {s['n_unknowns']}, "
@@ -618,7 +622,7 @@ def aicon_text_report(s: dict[str, Any]) -> str:
            f"sigma0 a priori {s['sigma0_apriori']:.6f} mm, a posteriori {s['sigma0']:.6f} mm",
            f"image residuals: rms vx {s['rms_vx']:.6f} mm, rms vy {s['rms_vy']:.6f} mm, max |v| "
            f"{s['max_abs_v']:.6f} mm",
-           "", s["validity"], s["outliers"]["summary"]] + ([s["outliers"]["table"]] if s["outliers"]["table"] else []) + [""]
+           "", s["outliers"]["summary"]] + ([s["outliers"]["table"]] if s["outliers"]["table"] else []) + [""]
     for c in s["cameras"]:
         out.append(f"camera {c['id']}, {c.get('model', 'aicon')} model" + (f" (R0 = {c['R0']:g} mm)" if "R0" in c else ""))
         for name, p in c["parameters"].items():
@@ -677,7 +681,7 @@ def cmd_aicon(args: argparse.Namespace) -> int:
     free = None if args.free is None else [f.strip() for f in args.free.split(",") if f.strip()]
     block = read_block(args.block)
     ap = build_problem(block, sigma_image=args.sigma_image, model=args.camera_model, free=free, priors=priors)
-    res, secs = adjust_block(ap, max_iterations=args.max_iterations)
+    res, secs = adjust_block(ap, **stopping_overrides(args))
     summary = aicon_summary(block, ap, res, secs, test_value=args.test_value)
     report = aicon_text_report(summary)
     tables = {"report.txt": report, **aicon_csv_tables(summary)}
@@ -699,11 +703,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    "adjusted: ck,xh,yh,A1,A2,B1,B2; brown: c,x_p,y_p,k1,k2,p1,p2)")
     a.add_argument("--prior", metavar="NAME=SIGMA", action="append",
                    help="weight a camera parameter towards its starting value with this σ (repeatable)")
-    a.add_argument("--max-iterations", type=int, default=30)
     a.add_argument("--test-value", type=float, help="critical |τ| of the outlier test (default: AICON's "
                    "convention, α = 0.05 for the block shared among all observations)")
     a.add_argument("--out", metavar="DIR", help="write report.txt, stations.csv, points.csv, cameras.csv into DIR")
     a.add_argument("--json", metavar="PATH", help="write the results as JSON")
     a.add_argument("--quiet", action="store_true", help="do not print the report")
+    add_stopping_arguments(a, max_iterations=30)
     a.set_defaults(func=cmd_aicon)
     return a

@@ -15,8 +15,9 @@ Example (``examples/block/project.toml``)::
     sigma0 = 5.0            # a priori σ0, units.image_sigma (default: σx of the first image point)
     scale = "a posteriori"  # or "a priori"
     max_iterations = 50
-    sigma0_rtol = 0.01
+    stop = "corrections"    # every correction below correction_tol·σ; "wong1974": |Δm0| < sigma0_rtol·σ0
     correction_tol = 0.001
+    sigma0_rtol = 0.01      # used by stop = "wong1974" only
     method = "gauss-newton" # or "levenberg-marquardt"
 
     [cameras.rc30]          # one table per camera; the id is the key
@@ -238,7 +239,7 @@ def _read_units(doc: dict, path: Path) -> dict[str, str]:
 
 def _read_adjustment(doc: dict, path: Path, fs: float) -> tuple[float | None, dict[str, Any]]:
     sec = _section(doc, "adjustment", path, required=False)
-    _check_keys(sec, {"sigma0", "scale", "max_iterations", "sigma0_rtol", "correction_tol", "method"}, path,
+    _check_keys(sec, {"sigma0", "scale", "max_iterations", "stop", "sigma0_rtol", "correction_tol", "method"}, path,
                 "adjustment")
     sigma0 = _number(sec["sigma0"], path, "adjustment.sigma0", positive=True) * fs if "sigma0" in sec else None
     return sigma0, adjustment_options(sec, path)

@@ -16,8 +16,9 @@ A project is a TOML manifest naming a CSV table of reseau points
     sigma0 = 1.0            # predefined σ0, dimensionless (the table's σ are the observations' own)
     scale = "a posteriori"  # or "a priori"
     max_iterations = 50
-    sigma0_rtol = 0.01      # stop when σ0 changes by less than 0.01·σ0 (the seeds' rule)
-    correction_tol = 1e-6   # or when every correction is below 1e-6·σ
+    stop = "corrections"    # every correction below correction_tol·σ; "wong1974": the seeds' rule
+    correction_tol = 0.001
+    sigma0_rtol = 0.01      # stop = "wong1974": σ0 changed by less than 0.01·σ0
     method = "gauss-newton" # or "levenberg-marquardt"
 
     [camera]
@@ -54,6 +55,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
+from .stopping import add_stopping_arguments, stopping_overrides
 from .. import __version__
 from ..errors import InputError, SapgoError
 from ..geometry import arcsec_to_rad, format_dms, rad_to_arcsec
@@ -179,7 +181,7 @@ def _read_units(doc: dict, path: Path) -> dict[str, str]:
 
 def _read_adjustment(doc: dict, path: Path) -> tuple[float, dict[str, Any]]:
     sec = section(doc, "adjustment", path, required=False)
-    check_keys(sec, {"sigma0", "scale", "max_iterations", "sigma0_rtol", "correction_tol", "method"}, path,
+    check_keys(sec, {"sigma0", "scale", "max_iterations", "stop", "sigma0_rtol", "correction_tol", "method"}, path,
                "adjustment")
     sigma0 = number(sec["sigma0"], path, "adjustment.sigma0", positive=True) if "sigma0" in sec else 1.0
     return sigma0, adjustment_options(sec, path)
@@ -439,7 +441,9 @@ def calibration_summary(project: CalibrationProject, result: CalibrationResult) 
         "sigma0_test": None if vt is None else vt.as_dict(), "redundancy": lsq.redundancy,
         "n_observations": lsq.n_observations, "n_unknowns": lsq.n_unknowns, "reseau_points": len(result.reseau_ids),
         "distortion": list(result.distortion), "condition": lsq.condition,
-        "validity": {"reliable": result.reliable, "summary": result.validity_summary(), "flagged": flagged},
+        "verdict": result.verdict().as_dict(),
+        "validity": {"reliable": bool(lsq.converged and not flagged), "summary": result.validity_summary(),
+                     "flagged": flagged},
         "iterations": history, "parameters": par,
         "correlation": {"parameters": names, "matrix": R.tolist(), "pairs": pairs},
         "residuals_rms": {"x": rms(vx[:, 0]), "y": rms(vx[:, 1]), "alpha": rms(va[:, 0]), "beta": rms(va[:, 1])},
@@ -706,7 +710,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             raise SapgoError(f"--reseau-sigma must be positive, got {args.reseau_sigma}")
         from ..calibrate import RBV_FIELD_OF_VIEW, RBV_FOCAL_LENGTH, RBV_GRID, simulate_calibration
         sims = [simulate_calibration(angle_sigma=float(arcsec_to_rad(s)), reseau_sigma=args.reseau_sigma * 1e-6,
-                                     cases=args.cases, seed=args.seed) for s in args.angle_sigma]
+                                     cases=args.cases, seed=args.seed, **stopping_overrides(args))
+                for s in args.angle_sigma]
         summary = simulation_summary(sims, f=RBV_FOCAL_LENGTH, field_of_view=RBV_FIELD_OF_VIEW, grid=RBV_GRID)
         report = simulation_text_report(summary)
         tables = {"simulation_report.txt": report, "simulation_cases.csv": simulation_csv(sims)}
@@ -715,7 +720,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         raise SapgoError("give a calibration PROJECT (TOML), or --simulate")
     project = load_calibration_project(args.project)
     overrides = {"scale": "a priori"} if args.a_priori else {}
-    result = run_calibration_project(project, **overrides)
+    result = run_calibration_project(project, **overrides, **stopping_overrides(args))
     summary = calibration_summary(project, result)
     report = calibration_text_report(summary, corrections=args.corrections)
     tables = {"report.txt": report, **calibration_csv_tables(summary)}
@@ -743,5 +748,6 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     c.add_argument("--a-priori", action="store_true", help="report σ from the stated σ alone instead of scaled "
                    "by the computed σ0")
     c.add_argument("--quiet", action="store_true", help="do not print the report")
+    add_stopping_arguments(c)
     c.set_defaults(func=_cmd_calibrate)
     return c

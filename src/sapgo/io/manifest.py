@@ -80,9 +80,16 @@ def unit(factor: Any, name: Any, path: Path, where: str) -> float:
 
 def adjustment_options(sec: dict, path: Path) -> dict[str, Any]:
     """The solver options of an ``[adjustment]`` section: ``scale``,
-    ``max_iterations``, ``sigma0_rtol``, ``correction_tol``, ``method`` (those
-    given), checked, as keyword arguments of the adjustment."""
+    ``max_iterations``, ``stop`` (``"corrections"`` or ``"wong1974"``),
+    ``correction_tol``, ``sigma0_rtol``, ``method`` (those given), checked, as
+    keyword arguments of the adjustment."""
     options: dict[str, Any] = {}
+    if "stop" in sec:
+        if sec["stop"] not in ("corrections", "wong1974"):
+            raise InputError(f'expected "corrections" (every correction below correction_tol·σ) or "wong1974" '
+                             f'(the seeds\' |Δm0| < sigma0_rtol·σ0), got {sec["stop"]!r}', file=str(path),
+                             field="adjustment.stop")
+        options["stop"] = sec["stop"]
     if "scale" in sec:
         if sec["scale"] not in ("a posteriori", "a priori"):
             raise InputError('expected "a posteriori" or "a priori"', file=str(path), field="adjustment.scale")

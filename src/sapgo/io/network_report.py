@@ -32,8 +32,21 @@ def error_ellipses(cov2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return a, b, bearing
 
 
-def network_summary(net: KrummNetwork, res: LeastSquaresResult) -> dict[str, Any]:
-    """Everything the report shows; lengths in metres, angles in degrees."""
+def network_weak_geometry(res: LeastSquaresResult) -> list[str]:
+    """Weak directions of a network (a point on a line of sight, a hinge), in words."""
+    try:
+        from ..bundle._weak import weak_geometry
+    except ImportError:  # pragma: no cover - during development only
+        return []
+    return weak_geometry(res, stations=None, points="points")
+
+
+def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[str] | None = None) -> dict[str, Any]:
+    """Everything the report shows; lengths in metres, angles in degrees.
+    ``geometry``: weak directions in words (default: found by
+    :func:`sapgo.bundle.weak_geometry`)."""
+    if geometry is None:
+        geometry = network_weak_geometry(res)
     ps = res.problem.parameter_sets["points"]
     sd = res.std("points")
     cov = res.block_covariances("points")
@@ -62,6 +75,7 @@ def network_summary(net: KrummNetwork, res: LeastSquaresResult) -> dict[str, Any
             "n_observations": res.n_observations, "n_unknowns": res.n_unknowns,
             "datum": "inner constraints (minimum trace)" if res.problem.datum is not None else "fixed components",
             "sigma0_test": None if vt is None else vt.as_dict(),
+            "verdict": res.verdict(geometry=geometry).as_dict(),
             "validity": {"reliable": bool(not flagged.any()) and res.converged,
                          "summary": res.validity_summary(),
                          "flagged": [res.labels[i] for i in np.flatnonzero(flagged)]},

@@ -22,11 +22,16 @@ def csv_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
 
 
 def verdict_lines(summary: dict[str, Any]) -> str:
-    """Wong's validity test, the χ² test of σ0 and any warnings, one line each."""
-    lines = [("VALIDITY: " if summary["validity"]["reliable"] else "WARNING: ") + summary["validity"]["summary"]]
-    test = summary.get("sigma0_test")
-    if test is not None:
-        lines.append(("σ0 TEST: " if test["consistent"] else "WARNING: ") + test["verdict"])
+    """The verdict ladder (headline, then one line per rung) and any warnings.
+
+    ``summary["verdict"]`` is :meth:`sapgo.lsq.Verdict.as_dict`; the text is
+    rebuilt from it so that a report made from JSON reads the same."""
+    v = summary["verdict"]
+    mark = {"reliable": "pass", "caution": "CAUTION", "not reliable": "FAIL"}
+    names = {"convergence": "convergence", "redundancy": "redundancy", "sigma0": "σ0 test",
+             "wong": "Wong's test", "geometry": "geometry"}
+    lines = [f"VERDICT: {v['words']}"]
+    lines += [f"  {names.get(r['rung'], r['rung']):<12} {mark[r['level']]:<8} {r['text']}" for r in v["reasons"]]
     lines += [f"WARNING: {note}" for note in summary.get("warnings", [])]
     return "\n".join(lines) + "\n"
 

@@ -26,6 +26,7 @@ from typing import Any, Literal, Sequence
 
 import numpy as np
 
+from .stopping import add_stopping_arguments, stopping_overrides
 from .. import __version__
 from ..errors import InputError
 from ..slope import C_PRINTED, PairError, SlopeTable, chain_pairs, format_dm, slope
@@ -115,7 +116,7 @@ def detect_kind(path: str | Path) -> Kind:
 
 def run_slope_project(project: str | Path, pairs: SlopePairs, *, kind: Kind | None = None,
                       scale: str | None = None, constants: str = "printed",
-                      eq410: bool = False) -> tuple[Any, Any, SlopeTable, str]:
+                      eq410: bool = False, **solver: Any) -> tuple[Any, Any, SlopeTable, str]:
     """Adjust a project and take the slopes: the Python twin of ``sapgo slope``.
 
     Parameters
@@ -142,7 +143,7 @@ def run_slope_project(project: str | Path, pairs: SlopePairs, *, kind: Kind | No
     kind = kind or detect_kind(project)
     if eq410 and kind != "threed":
         raise InputError("--eq410 applies to THREED projects only (Eq. 4.10 is THREED's σ)", field="--eq410")
-    overrides = {} if scale is None else {"scale": scale}
+    overrides = {**solver, **({} if scale is None else {"scale": scale})}
     if kind == "threed":
         from .threed_project import load_threed_project, run_threed_project
         proj = load_threed_project(project)
@@ -183,8 +184,10 @@ def slope_summary(project: Any, result: Any, table: SlopeTable, kind: Kind, pair
         validity = {"reliable": bool(not flagged.any()) and lsq.converged,
                     "summary": lsq.validity_summary(result.scale)}
     else:
-        validity = {"reliable": bool(result.reliable), "summary": result.validity_text}
+        validity = {"reliable": bool(lsq.converged and not lsq.validity(result.scale).any()),
+                    "summary": result.validity_text}
     vt = variance_factor_test(lsq.sigma0, lsq.sigma0_apriori, lsq.redundancy)
+    verdict = (lsq.verdict(result.scale) if kind == "threed" else result.verdict()).as_dict()
     eq58 = table.sigma_in("eq58", "min")
     eq57 = table.sigma_in("eq57", "min")
     rows = []
@@ -212,7 +215,7 @@ def slope_summary(project: Any, result: Any, table: SlopeTable, kind: Kind, pair
         "formula_sigma": "eq410" if eq410 else "propagated",
         "c_eq57": C_PRINTED["min"] if table.constants == "printed" else float(np.sqrt(2.0) * _MIN),
         "status": lsq.status, "converged": lsq.converged,
-        "sigma0_test": None if vt is None else vt.as_dict(), "validity": validity,
+        "sigma0_test": None if vt is None else vt.as_dict(), "validity": validity, "verdict": verdict,
         "warnings": list(result.notes) + list(table.notes),
         "pairs_file": pairs.file,
         "slopes": rows,
@@ -291,7 +294,7 @@ def cmd_slope(args: argparse.Namespace) -> int:
     proj, result, table, kind = run_slope_project(args.project, pairs, kind=args.kind,
                                                   scale="a priori" if args.a_priori else None,
                                                   constants="exact" if args.exact_constants else "printed",
-                                                  eq410=args.eq410)
+                                                  eq410=args.eq410, **stopping_overrides(args))
     summary = slope_summary(proj, result, table, kind, pairs, eq410=args.eq410)
     report = slope_text_report(summary)
     return _write(args, report, to_json(summary), {"report.txt": report, "slopes.csv": slope_csv(summary)})
@@ -316,5 +319,6 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="DIR", help="write report.txt and slopes.csv into DIR")
     s.add_argument("--json", metavar="PATH", help="write the results as JSON")
     s.add_argument("--quiet", action="store_true", help="do not print the report")
+    add_stopping_arguments(s)
     s.set_defaults(func=cmd_slope)
     return s

@@ -38,7 +38,7 @@ from ..errors import InputError
 from ..threed import PARAMETERS, ParameterSpec, ThreedResult, threed
 from .manifest import check_keys as _check_keys
 from .manifest import number as _number
-from .manifest import read_toml, sigmas
+from .manifest import adjustment_options, read_toml, sigmas
 from .manifest import section as _section
 from .manifest import unit as _unit
 from .tables import Table, read_table
@@ -138,25 +138,10 @@ def _ground_cov(gsec: dict, path: Path, fg: float, gt: Table | None, n: int = 0)
 
 def _read_adjustment(doc: dict, path: Path, fm: float) -> tuple[float | None, dict[str, Any]]:
     asec = _section(doc, "adjustment", path, required=False)
-    _check_keys(asec, {"sigma0", "scale", "max_iterations", "sigma0_rtol", "method"}, path, "adjustment")
+    _check_keys(asec, {"sigma0", "scale", "max_iterations", "stop", "sigma0_rtol", "correction_tol", "method"},
+                path, "adjustment")
     sigma0 = _number(asec["sigma0"], path, "adjustment.sigma0", positive=True) * fm if "sigma0" in asec else None
-    options: dict[str, Any] = {}
-    if "scale" in asec:
-        if asec["scale"] not in ("a posteriori", "a priori"):
-            raise InputError("expected \"a posteriori\" or \"a priori\"", file=str(path), field="adjustment.scale")
-        options["scale"] = asec["scale"]
-    if "max_iterations" in asec:
-        mi = asec["max_iterations"]
-        if not isinstance(mi, int) or isinstance(mi, bool) or mi < 1:
-            raise InputError(f"expected a positive integer, got {mi!r}", file=str(path), field="adjustment.max_iterations")
-        options["max_iterations"] = mi
-    if "sigma0_rtol" in asec:
-        options["sigma0_rtol"] = _number(asec["sigma0_rtol"], path, "adjustment.sigma0_rtol", positive=True)
-    if "method" in asec:
-        if asec["method"] not in ("gauss-newton", "levenberg-marquardt"):
-            raise InputError("expected \"gauss-newton\" or \"levenberg-marquardt\"", file=str(path), field="adjustment.method")
-        options["method"] = asec["method"]
-    return sigma0, options
+    return sigma0, adjustment_options(asec, path)
 
 
 def _read_parameters(doc: dict, path: Path, fm: float, fg: float, fa: float) -> dict[str, ParameterSpec]:

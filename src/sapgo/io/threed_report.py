@@ -89,6 +89,7 @@ def threed_summary(project: ThreedProject, result: ThreedResult) -> dict[str, An
         "sigma0_test": None if vt is None else vt.as_dict(),
         "redundancy": lsq.redundancy, "n_observations": lsq.n_observations, "n_unknowns": lsq.n_unknowns,
         "control_points_used": len(result.control_ids),
+        "verdict": lsq.verdict(result.scale).as_dict(),
         "validity": {"reliable": bool(not flagged.any()) and lsq.converged,
                      "summary": lsq.validity_summary(result.scale),
                      "flagged": [lsq.labels[i] for i in np.flatnonzero(flagged)]},

@@ -160,12 +160,17 @@ def _vector_raw(value, path: Path) -> list:
 def run_threed_simulation(setup: ThreedSimulationSetup | str | Path, **overrides) -> ThreedSimulation:
     """Run a simulation set-up: the Python twin of ``sapgo threed-simulate``.
 
-    ``overrides``: ``cases``, ``seed``, ``scale`` [SI], ``rotation`` [rad].
+    ``overrides``: ``cases``, ``seed``, ``scale`` [SI], ``rotation`` [rad],
+    and the solver options (``stop``, ``correction_tol``, ``sigma0_rtol``,
+    ``max_iterations``, ``method``), which replace the set-up's.
     """
     if not isinstance(setup, ThreedSimulationSetup):
         setup = load_threed_simulation(setup)
     kw = dict(scale=setup.scale, rotation=setup.rotation, cases=setup.cases, seed=setup.seed)
-    kw.update({k: v for k, v in overrides.items() if v is not None})
+    options = dict(setup.options)
+    for k, v in overrides.items():
+        if v is not None:
+            (kw if k in kw else options)[k] = v
     return simulate(setup.ground, ground_cov=setup.ground_cov, model_cov=setup.model_cov,
                     translation=setup.translation, parameters=setup.parameters, sigma0=setup.sigma0,
-                    **kw, **setup.options)
+                    **kw, **options)

@@ -1,11 +1,14 @@
 """Gauss–Newton (optionally damped) with the seeds' iteration report.
 
 The loop is that of Wong (1974) §2.2: solve the normal equations for the
-corrections Δ, apply them, recompute σ0, and stop when σ0 has stabilised
-(``|m0_i − m0_(i−1)| < 0.01 σ0``) or the corrections are negligible compared
-with the standard errors they would be judged by. Every iteration's corrections
-and σ0 are kept, and the validity of σ0²N⁻¹ is judged at the end by comparing
-the last corrections with the standard errors (§3.3.3, conclusions 1 and 4).
+corrections Δ, apply them, recompute σ0. It stops, by default, only when every
+correction is below ``correction_tol`` times its standard error — the solution
+is then a fixed point to far below its own σ (``stop="corrections"``). The
+seeds' rule, σ0 stabilised (``|m0_i − m0_(i−1)| < 0.01 σ0``), stays available
+as ``stop="wong1974"`` for reproducing the papers; it can fire while the
+corrections still move a coordinate by several σ (a network with a blunder).
+Every iteration's corrections and σ0 are kept, and the validity of σ0²N⁻¹ is
+judged at the end (:mod:`sapgo.lsq._verdict`).
 """
 
 from __future__ import annotations
@@ -21,6 +24,10 @@ from ._problem import Problem
 
 Scale = Literal["a posteriori", "a priori"]
 SCALES = ("a posteriori", "a priori")
+Stop = Literal["corrections", "wong1974"]
+#: The stopping rules: every correction below ``correction_tol``·σ (the
+#: default), or the seeds' |m0_i − m0_(i−1)| < ``sigma0_rtol``·σ0.
+STOP_RULES = ("corrections", "wong1974")
 
 
 @dataclass
@@ -40,7 +47,8 @@ class Iteration:
         The corrections Δ applied in this iteration (None for iteration 0).
     max_correction_ratio : float
         ``max_k |Δ_k| / σ_k`` with σ_k the a posteriori standard error at the
-        start of the iteration.
+        start of the iteration, or the a priori one where that is larger
+        (m0 < σ0): the ratio the correction rule judges.
     damping : float
         Levenberg–Marquardt damping λ used (0 for plain Gauss–Newton).
     ratio_estimated : bool
@@ -101,6 +109,10 @@ class LeastSquaresResult:
         reduced systems above ``SchurSystem.EIGH_LIMIT`` unknowns only an
         estimate, from the Cholesky pivots).
     warnings : list of str
+    stop : {"corrections", "wong1974"}
+        The stopping rule the iteration was run under.
+    correction_tol, sigma0_rtol : float
+        Its tolerances.
     """
 
     problem: Problem
@@ -119,6 +131,9 @@ class LeastSquaresResult:
     residuals: dict[str, np.ndarray]
     condition: float
     warnings: list[str] = field(default_factory=list)
+    stop: str = "corrections"
+    correction_tol: float = 1e-3
+    sigma0_rtol: float = 0.01
 
     @property
     def converged(self) -> bool:
@@ -202,20 +217,28 @@ class LeastSquaresResult:
         return np.abs(self.last_correction) > np.sqrt(self.variances(scale))
 
     def validity_summary(self, scale: Scale = "a posteriori") -> str:
-        """One sentence for the top of a report."""
+        """Wong's test in one sentence (one rung of :meth:`verdict`, which
+        alone says whether σ is reliable)."""
         flagged = self.validity(scale)
-        head = "" if self.converged else f"iteration {self.status.replace('_', ' ')}; "
+        if not self.iterations:
+            return "Wong's test not made: no iteration was made"
         if not flagged.any():
-            return head + ("σ reliable by Wong's test: every last correction is below its standard error"
-                           if self.iterations else "no iteration was made")
+            return "Wong's test passed: every last correction is below its standard error"
         names = [self.labels[i] for i in np.flatnonzero(flagged)]
-        return head + (f"σ NOT reliable for {len(names)} of {self.n_unknowns} unknowns (last correction "
-                       f"exceeds σ): " + _short(names))
+        return (f"Wong's test failed for {len(names)} of {self.n_unknowns} unknowns (last correction "
+                f"exceeds σ): " + _short(names))
+
+    def verdict(self, scale: Scale = "a posteriori", **kw):
+        """The verdict ladder (:func:`sapgo.lsq.verdict`): converged, σ0
+        estimable and consistent, Wong's test, geometry — reliable only when
+        every rung passes."""
+        from ._verdict import verdict
+        return verdict(self, scale=scale, **kw)
 
 
 def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marquardt"] = "gauss-newton",
-          max_iterations: int = 50, sigma0_rtol: float | None = 0.01,
-          correction_tol: float | None = 1e-3, rcond: float = 1e-12,
+          max_iterations: int = 50, stop: Stop = "corrections", correction_tol: float = 1e-3,
+          sigma0_rtol: float = 0.01, rcond: float = 1e-12,
           oscillation_window: int = 4) -> LeastSquaresResult:
     """Adjust a problem by iterated least squares.
 
@@ -230,12 +253,20 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         scaling, Nielsen's damping update) accepts only steps that lower the
         cost; use it from poor starting values.
     max_iterations : int
-    sigma0_rtol : float or None
-        Stop when ``|m0_i − m0_(i−1)| < sigma0_rtol · σ0`` (the seeds' rule,
-        σ0 being the a priori value). None disables the rule.
-    correction_tol : float or None
-        Stop when every correction is below ``correction_tol`` times its a
-        posteriori standard error. None disables the rule.
+        Reaching it without the stopping rule firing is ``"max_iterations"``:
+        not converged.
+    stop : {"corrections", "wong1974"}
+        ``"corrections"`` (default, today's practice): stop when every
+        correction is below ``correction_tol`` times its a posteriori standard
+        error (the a priori one where that is larger: error-free data). ``"wong1974"``: the seeds' rule, stop when
+        ``|m0_i − m0_(i−1)| < sigma0_rtol · σ0`` (σ0 the a priori value); with
+        zero redundancy, where m0 does not exist, the correction rule.
+        Under either, corrections at rounding level (below 1e-12 of the
+        values: error-free data) stop the iteration.
+    correction_tol : float
+        Of the correction rule, > 0.
+    sigma0_rtol : float
+        Of the seeds' rule, > 0.
     rcond : float
         Singular values of the equilibrated Jacobian below ``rcond`` times the
         largest are a rank defect, reported with the parameters involved.
@@ -260,6 +291,10 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         raise ValueError(f"unknown method {method!r}")
     if max_iterations < 0:
         raise ValueError("max_iterations must be >= 0")
+    if stop not in STOP_RULES:
+        raise ValueError(f"stop must be one of {STOP_RULES}, got {stop!r}")
+    if not (correction_tol > 0 and sigma0_rtol > 0):
+        raise ValueError(f"correction_tol and sigma0_rtol must be > 0, got {correction_tol!r}, {sigma0_rtol!r}")
     labels = problem.unknown_labels()
     x = problem.get_vector()
     strict = method == "gauss-newton"
@@ -270,12 +305,17 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     # Inner (datum) constraints add one condition each.
     redundancy = n - p + problem.n_constraints()
     s0 = problem.sigma0
+    by_corrections = stop == "corrections" or redundancy <= 0
 
     def m0_of(cost: float) -> float:
         return s0 * np.sqrt(cost / redundancy) if redundancy > 0 else float("nan")
 
     def scale_of(cost: float) -> float:
-        return cost / redundancy if redundancy > 0 and cost > 0 else 1.0
+        # σ that corrections are judged by: a posteriori, but never below the
+        # a priori σ — with error-free data m0 → 0 and σ with it, and no
+        # correction would ever be "small"; with a blunder m0 > σ0 and the
+        # a posteriori σ is the one the report prints.
+        return max(cost / redundancy, 1.0) if redundancy > 0 else 1.0
 
     cost = system.cost
     history = [Iteration(0, m0_of(cost), cost, None, float("nan"))]
@@ -352,12 +392,12 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
             return (float("nan") if system.deficient else
                     float(np.max(np.abs(dx) / np.where(sd > 0, sd, np.inf))) if p else 0.0)
         ratio = ratio_of(sd)
-        if estimated and correction_tol is not None and ratio < 10.0 * correction_tol:
+        if estimated and ratio < 10.0 * correction_tol:
             q, estimated = q_of(system), False
             ratio = ratio_of(q * np.sqrt(scale_of(cost)))
         if not estimated:
             q_last = q
-        rule_dx = correction_tol is not None and not estimated and bool(ratio < correction_tol)
+        rule_dx = by_corrections and not estimated and bool(ratio < correction_tol)
         # Error-free data: the residuals vanish, σ with them, and the
         # corrections become rounding noise that no σ-relative rule catches.
         rule_round = bool(np.all(np.abs(dx) <= 1e-12 * np.abs(x + dx))) and p > 0
@@ -395,11 +435,12 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         # A heavily damped step barely changes σ0 far from the minimum; the σ0
         # rule only counts for steps that are Gauss–Newton steps to 1 %.
         undamped = damping < 0.01 * system.eig_min if method != "gauss-newton" else True
-        rule_s0 = (sigma0_rtol is not None and redundancy > 0 and undamped
+        rule_s0 = (stop == "wong1974" and redundancy > 0 and undamped
                    and abs(history[-1].sigma0 - history[-2].sigma0) < sigma0_rtol * s0)
         if rule_s0 or rule_dx or rule_round:
             status = "converged"
-            message = (f"σ0 changed by less than {sigma0_rtol:g}·σ0 in iteration {it}" if rule_s0 else
+            message = (f"σ0 changed by less than {sigma0_rtol:g}·σ0 in iteration {it} (the seeds' rule, "
+                       f"wong1974)" if rule_s0 else
                        f"all corrections below {correction_tol:g}·σ in iteration {it}" if rule_dx else
                        f"corrections at rounding level (below 1e-12 of the values) in iteration {it}")
             break
@@ -414,6 +455,11 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                            f"without lowering σ0 (iteration {it})")
                 break
 
+    if status == "max_iterations":
+        last_ratio = history[-1].max_correction_ratio if len(history) > 1 else float("nan")
+        message = (f"not converged: stopped at the iteration limit ({max_iterations}) with corrections still "
+                   f"up to {last_ratio:.3g}·σ" if np.isfinite(last_ratio) else
+                   f"not converged: stopped at the iteration limit ({max_iterations})")
     if any(h.ratio_estimated for h in history):
         q = q_of(system)
         for h, scale in zip(history[1:], scales):
@@ -435,4 +481,5 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         n_unknowns=p, labels=labels, x=problem.get_vector(), cov=system.covariance(),
         values={k: ps.values.copy() for k, ps in problem.parameter_sets.items()},
         residuals=residuals_final if residuals_final is not None else problem.residuals(),
-        condition=system.condition, warnings=warnings)
+        condition=system.condition, warnings=warnings, stop=stop, correction_tol=correction_tol,
+        sigma0_rtol=sigma0_rtol)

@@ -84,13 +84,13 @@ def simulate(ground: np.ndarray, *, ground_cov: np.ndarray | None, model_cov: np
     sigma0 : float, optional
         Predefined σ0; default the first model σ.
     **solver_options
-        ``method``, ``max_iterations``, ``sigma0_rtol``, ``correction_tol`` of
+        ``method``, ``max_iterations``, ``stop``, ``sigma0_rtol``, ``correction_tol`` of
         :func:`threed`.
 
     Statistics (expected and true RMS, coverage) are taken over the cases
     whose iteration converged; the others are counted in ``status``.
     """
-    bad = set(solver_options) - {"method", "max_iterations", "sigma0_rtol", "correction_tol"}
+    bad = set(solver_options) - {"method", "max_iterations", "stop", "sigma0_rtol", "correction_tol"}
     if bad:
         raise TypeError(f"unexpected keyword argument(s) {sorted(bad)}")
     ground = np.asarray(ground, dtype=float)

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import InputError
 from ..geometry import angles_from_matrix, rotation_matrix, rotation_matrix_derivatives
 from ..geometry.similarity import similarity_from_points
-from ..lsq import LeastSquaresResult, ObservationGroup, Problem, Scale, solve
+from ..lsq import LeastSquaresResult, ObservationGroup, Problem, Scale, Stop, solve
 
 #: Names of the seven parameters, in the order of Eq. (4.2).
 PARAMETERS = ("X_T", "Y_T", "Z_T", "omega", "phi", "kappa", "scale")
@@ -198,7 +198,8 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
            check_cov: Mapping[str, np.ndarray] | None = None,
            parameters: Mapping[str, ParameterSpec] | None = None, sigma0: float = 1.0,
            scale: Scale = "a posteriori", method: Literal["gauss-newton", "levenberg-marquardt"] = "gauss-newton",
-           max_iterations: int = 50, sigma0_rtol: float = 0.01, correction_tol: float = 1e-6) -> ThreedResult:
+           max_iterations: int = 50, stop: Stop = "corrections", correction_tol: float = 1e-3,
+           sigma0_rtol: float = 0.01) -> ThreedResult:
     """Absolute orientation by the weighted 3D conformal transformation.
 
     Parameters
@@ -230,8 +231,9 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
         Predefined standard error of unit weight [m], e.g. the model σ.
     scale : {"a posteriori", "a priori"}
         Scaling of the reported standard errors (THREED: a posteriori).
-    method, max_iterations, sigma0_rtol, correction_tol
-        Passed to :func:`sapgo.lsq.solve`.
+    method, max_iterations, stop, correction_tol, sigma0_rtol
+        Passed to :func:`sapgo.lsq.solve` (by default: every correction below
+        0.001 σ; ``stop="wong1974"``: the seeds' σ0 rule).
 
     Returns
     -------
@@ -288,7 +290,7 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
                           np.diag([spec[k].sigma ** 2 for k in weighted])[None],
                           components=weighted, name="transformation parameters")
     res = solve(problem, method=method, max_iterations=max_iterations,
-                sigma0_rtol=sigma0_rtol, correction_tol=correction_tol)
+                stop=stop, sigma0_rtol=sigma0_rtol, correction_tol=correction_tol)
 
     par = res.values["transformation"][0]
     Cp = res.covariance_of([("transformation", 0)], scale)
