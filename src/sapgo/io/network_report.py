@@ -70,6 +70,7 @@ def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[s
     flagged = res.validity()
     return {"sapgo_version": __version__, "command": "network", "file": net.path, "project": net.project,
             "dimension": net.dimension, "status": res.status, "message": res.message,
+            "converged": res.converged, "stop": res.stop,
             "sigma0_apriori": res.sigma0_apriori / f, "sigma0_computed": res.sigma0 / f,
             "sigma0_unit": net.sigma0_unit, "redundancy": res.redundancy,
             "n_observations": res.n_observations, "n_unknowns": res.n_unknowns,
