@@ -117,7 +117,7 @@ def test_jaicov_free_network_without_the_scale_bar():
     for elim in (False, True):
         ap = build_problem(block)
         ap.problem.eliminated = "points" if elim else None
-        res.append(solve(ap.problem))
+        res.append(solve(ap.problem, correction_tol=1e-8))   # both to the same fixed point
     dense, schur = res
     assert schur.converged and schur.redundancy == dense.redundancy == 18804
     assert schur.sigma0 == pytest.approx(dense.sigma0, rel=1e-9)
