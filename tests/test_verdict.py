@@ -239,3 +239,27 @@ def test_bad_stop_options_are_one_line_errors(tmp_path, capsys):
     assert main(["adjust", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "adjustment.stop" in err and "wong1974" in err
+
+
+def test_hinged_block_fails_the_geometry_rung():
+    """The reported 5 × 5 block with a 3 × 3 pattern and four corner control
+    points: strips hinged on one row of pass points. Whether the iteration
+    oscillates (Gauss–Newton) or reaches the minimum (Levenberg–Marquardt),
+    the verdict is "not reliable" and the geometry rung names the hinge."""
+    from sapgo.bundle import adjust
+    from sapgo.simulate import FlightConfiguration, ObservationErrors, generate, true_block
+
+    config = FlightConfiguration(0.153, 0.23, 1500.0, 5, strips=5, side_overlap=0.3, grid=3)
+    sim = generate(config, ObservationErrors(control="corners"), 1, truth=true_block(config))
+    for method in ("gauss-newton", "levenberg-marquardt"):
+        r = adjust(sim.block, method=method)
+        v = r.verdict()
+        geo = {x.rung: x for x in v.reasons}["geometry"]
+        assert v.level == "not reliable" and not r.reliable
+        assert not geo.passed and geo.text.startswith("weak geometry: σ of the positions of photos")
+        assert "rotation about the line through points" in geo.text
+        assert r.geometry and all(s in geo.text for s in r.geometry)
+    # The same flight with a 5 × 5 pattern (strips overlap by three rows): no weak direction.
+    sound = FlightConfiguration(0.153, 0.23, 1500.0, 5, strips=5, side_overlap=0.3, grid=5)
+    r = adjust(generate(sound, ObservationErrors(control="corners"), 1, truth=true_block(sound)).block)
+    assert r.geometry == [] and {x.rung: x.passed for x in r.verdict().reasons}["geometry"]

@@ -726,6 +726,8 @@ def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
     known = np.array([[adj[k].xyz[j] if j in adj[k].known else np.nan for j in range(3)]
                       for k in ctrl]).reshape(-1, 3)
     n_role = {r: sum(adj[k].role == r for k in ctrl) for r in CONTROL_ROLES}
+    from ._weak import weak_geometry   # it names photos by compress_ids of this module
+    geometry = weak_geometry(res, stations=STATIONS, points=sets, condition_limit=np.inf, scale=scale)
     counts = {
         "photos": len(photos), "photos_fixed": int(sum(p.fixed.all() for p in photos)),
         "cameras": len(cams), "control_points": n_role["control"],
@@ -764,4 +766,4 @@ def adjust(block: BlockInput, *, scale: Scale = "a posteriori",
         surface_sigma=np.concatenate([g[4] for g in surface_groups]) if surface_groups else np.zeros(0),
         surface_residuals=(np.concatenate([res.residuals[g[0]][:, 0] for g in surface_groups])
                            if surface_groups else np.zeros(0)),
-        point_location=location, counts=counts, validity_text=text, notes=notes)
+        point_location=location, counts=counts, validity_text=text, notes=notes, geometry=geometry)

@@ -34,11 +34,9 @@ def error_ellipses(cov2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 def network_weak_geometry(res: LeastSquaresResult) -> list[str]:
     """Weak directions of a network (a point on a line of sight, a hinge), in words."""
-    try:
-        from ..bundle._weak import weak_geometry
-    except ImportError:  # pragma: no cover - during development only
-        return []
-    return weak_geometry(res, stations=None, points="points")
+    from ..bundle import weak_geometry
+    # The engine's verdict judges the condition number itself.
+    return weak_geometry(res, stations=None, points="points", condition_limit=np.inf)
 
 
 def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[str] | None = None) -> dict[str, Any]:
