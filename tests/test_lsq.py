@@ -665,9 +665,11 @@ def test_iteration_history_and_sigma0_rule():
         stops[rtol] = rr.iterations
     assert stops[5.0] == 2 and stops[0.6] == 3 and stops[0.01] == res.iterations == 3 and stops[1e-9] >= 5
 
-    # max_correction_ratio of iteration 1: |Δ| / a posteriori σ at the start values
+    # max_correction_ratio of iteration 1: |Δ| / σ at the start values — the
+    # a priori σ there, since m0 ≫ σ0 at the start (the smaller of the two)
     J0 = prob_J(x0)
-    sd0 = np.sqrt(np.diag(np.linalg.inv(J0.T @ J0)) * cost(x0) / red)
+    assert cost(x0) / red > 1
+    sd0 = np.sqrt(np.diag(np.linalg.inv(J0.T @ J0)))
     assert h[1].max_correction_ratio == pytest.approx(np.max(np.abs(h[1].corrections) / sd0), rel=1e-8)
 
 

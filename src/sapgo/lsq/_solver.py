@@ -46,9 +46,10 @@ class Iteration:
     corrections : ndarray, shape (n_unknowns,) or None
         The corrections Δ applied in this iteration (None for iteration 0).
     max_correction_ratio : float
-        ``max_k |Δ_k| / σ_k`` with σ_k the a priori standard error
-        (σ0²N⁻¹, from the stated σ) at the start of the iteration: the ratio
-        the correction rule judges.
+        ``max_k |Δ_k| / σ_k`` with σ_k the a priori standard error (σ0²N⁻¹,
+        from the stated σ), or the a posteriori one where that is smaller
+        (not below 10⁻⁶ of the a priori), at the start of the iteration: the
+        ratio the correction rule judges.
     damping : float
         Levenberg–Marquardt damping λ used (0 for plain Gauss–Newton).
     ratio_estimated : bool
@@ -257,9 +258,10 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         not converged.
     stop : {"corrections", "wong1974"}
         ``"corrections"`` (default, today's practice): stop when every
-        correction is below ``correction_tol`` times its a priori standard
-        error (σ0²N⁻¹: independent of the residuals, so neither error-free
-        data, where m0 → 0, nor a blunder, where m0 ≫ σ0, bend the rule). ``"wong1974"``: the seeds' rule, stop when
+        correction is below ``correction_tol`` times its standard error — the
+        a priori one, or the a posteriori one where that is smaller (down to
+        10⁻⁶ of the a priori, so error-free data stop): a blunder (m0 ≫ σ0)
+        does not loosen the rule. ``"wong1974"``: the seeds' rule, stop when
         ``|m0_i − m0_(i−1)| < sigma0_rtol · σ0`` (σ0 the a priori value); with
         zero redundancy, where m0 does not exist, the correction rule.
         Under either, corrections at rounding level (below 1e-12 of the
@@ -311,6 +313,14 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     def m0_of(cost: float) -> float:
         return s0 * np.sqrt(cost / redundancy) if redundancy > 0 else float("nan")
 
+    def scale_of(cost: float) -> float:
+        # Corrections are judged against the a priori σ (σ0²N⁻¹), or the a
+        # posteriori one where that is smaller: a blunder (m0 ≫ σ0) must not
+        # loosen the rule by m0/σ0, nor residuals at rounding level (NIST
+        # Lanczos1, m0/σ0 ≈ 1e-13) let it stop before σ0 is. Error-free data
+        # (m0 → 0) would never stop: σ is not taken below 10⁻⁶ of the a priori.
+        return float(np.clip(cost / redundancy, 1e-12, 1.0)) if redundancy > 0 else 1.0
+
 
     cost = system.cost
     history = [Iteration(0, m0_of(cost), cost, None, float("nan"))]
@@ -328,6 +338,7 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     # and recomputed at the end with σ at the solution. So every stopping
     # decision is exact. The variance factor is always the current one.
     q_last = None
+    scales: list[float] = []
 
     def q_of(system) -> np.ndarray:
         # At a rank-deficient LM iterate there are no standard errors to judge
@@ -341,10 +352,7 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     for it in range(1, max_iterations + 1):
         estimated = not (system.cheap_covariance or system.deficient)
         q = q_estimate(system) if estimated else q_of(system)
-        # Corrections are judged against the a priori σ (σ0²N⁻¹): it does not
-        # depend on the residuals, so error-free data (m0 → 0) still stop, and
-        # a blunder (m0 ≫ σ0) does not loosen the rule by m0/σ0.
-        sd = q
+        sd = q * np.sqrt(scale_of(cost))
         if method == "gauss-newton":
             dx = system.step()
             problem.set_vector(x + dx)
@@ -375,7 +383,7 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                 # value itself, for residuals at rounding level as in NIST
                 # Lanczos1), otherwise stuck (e.g. a vanishing Jacobian).
                 if estimated:
-                    sd = q_of(system)
+                    sd = q_of(system) * np.sqrt(scale_of(cost))
                 gn = np.abs(system.step())
                 tol = np.maximum(1e-4 * np.nan_to_num(sd), 1e-8 * np.abs(x))
                 if np.all(gn <= tol):
@@ -391,7 +399,7 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         ratio = ratio_of(sd)
         if estimated and ratio < 10.0 * correction_tol:
             q, estimated = q_of(system), False
-            ratio = ratio_of(q)
+            ratio = ratio_of(q * np.sqrt(scale_of(cost)))
         if not estimated:
             q_last = q
         rule_dx = by_corrections and not estimated and bool(ratio < correction_tol)
@@ -411,6 +419,7 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                 problem.set_vector(x)
                 break
             cost_new = new.cost
+        scales.append(scale_of(cost))
         history.append(Iteration(it, m0_of(cost_new), cost_new, dx.copy(), ratio, damping, estimated))
         prev_dx = history[-2].corrections
         if prev_dx is not None and method == "gauss-newton":
@@ -458,9 +467,9 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                    f"not converged: stopped at the iteration limit ({max_iterations})")
     if any(h.ratio_estimated for h in history):
         q = q_of(system)
-        for h in history[1:]:
+        for h, scale in zip(history[1:], scales):
             if h.ratio_estimated:
-                sd = q
+                sd = q * np.sqrt(scale)
                 h.max_correction_ratio = float(np.max(np.abs(h.corrections) / np.where(sd > 0, sd, np.inf)))
     last = history[-1]
     if status == "converged" and len(history) >= 3 and history[-1].corrections is not None:
