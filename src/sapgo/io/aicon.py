@@ -43,6 +43,7 @@ import numpy as np
 
 from .report import verdict_lines
 from .stopping import add_stopping_arguments, stopping_overrides
+from ..bundle import weak_geometry
 from ..errors import InputError
 from ..lsq import LeastSquaresResult, Problem, solve
 from ..observations.aicon_camera import CAMERA_COMPONENTS, STATION_COMPONENTS, aicon_image_group
@@ -594,7 +595,8 @@ def aicon_summary(block: AiconBlock, ap: AiconProblem, res: LeastSquaresResult, 
         "sigma0_apriori": res.sigma0_apriori, "sigma0": res.sigma0,
         "rms_vx": float(np.sqrt(np.mean(v[:, 0] ** 2))), "rms_vy": float(np.sqrt(np.mean(v[:, 1] ** 2))),
         "max_abs_v": float(np.abs(v).max()),
-        "verdict": res.verdict(outliers=ot).as_dict(),
+        "verdict": res.verdict(outliers=ot, geometry=weak_geometry(res, stations="stations", points="points",
+                                                                   condition_limit=np.inf)).as_dict(),
         "validity": res.validity_summary(),
         "cameras": cams,
         "images": [{"id": k, "values": res.values["stations"][j].tolist(), "sigma": sst[j].tolist(),
