@@ -1,8 +1,10 @@
 """Monte Carlo studies (sapgo.simulate.run_study) give the same numbers, bit
 for bit and in case order, whatever the executor: serially, on a local process
-pool, and on a Dask cluster (through a client or a scheduler address); an
-unreachable scheduler is a SapgoError; a case is a function of (seed, case)
-alone."""
+pool, and on a Dask cluster (through a client or a scheduler address, in
+worker processes or in threads of this one) — on the Apollo strip and on a
+weak multi-strip block, where a multi-threaded BLAS in the serial run used to
+change σ0, iterations and status; an unreachable scheduler is a SapgoError; a
+case is a function of (seed, case) alone and runs with one BLAS thread."""
 
 from __future__ import annotations
 
@@ -15,12 +17,14 @@ import numpy as np
 import pytest
 
 from sapgo.errors import SapgoError
-from sapgo.simulate import Case, apollo15_study, run_case, run_study
+from sapgo.simulate import (Case, FlightConfiguration, ObservationErrors, Study, apollo15_study, run_case,
+                            run_study)
+from sapgo.simulate import _study
 from sapgo.simulate._study import _THREAD_VARS
 
 ARRAYS = ("eo_error", "eo_std", "eo_correction", "eo_flagged", "position_cov", "point_error", "point_std",
           "point_correction", "history_sigma0", "history_ratio")
-SCALARS = ("case", "status", "message", "iterations", "sigma0", "redundancy")
+SCALARS = ("case", "status", "message", "iterations", "sigma0", "sigma0_apriori", "redundancy", "geometry")
 CASES, SEED = 8, 11
 
 
@@ -47,7 +51,7 @@ def assert_same_case(a: Case, b: Case, label: str) -> None:
 
 
 def assert_same_study(reference, other, label: str) -> None:
-    assert [c.case for c in other.cases] == list(range(CASES)), f"{label}: cases out of order"
+    assert [c.case for c in other.cases] == list(range(len(reference.cases))), f"{label}: cases out of order"
     for a, b in zip(reference.cases, other.cases):
         assert_same_case(a, b, label)
 
@@ -121,3 +125,78 @@ def test_case_does_not_depend_on_study_size(study):
     other = run_case(dataclasses.replace(study, seed=SEED + 1), 3)
     assert not np.array_equal(other.eo_error, run_case(study, 3).eo_error)
     assert not math.isnan(other.sigma0)
+
+
+# ---------------------------------------------------------------------------
+# a weak block of five strips, and the BLAS threads
+
+
+@pytest.fixture
+def two_blas_threads():
+    """This process's BLAS at two threads outside the cases (as a serial run
+    on any multi-core machine), so that a case not pinned to one thread would
+    sum in another order than a pool worker's."""
+    controls = _study._blas_controls()
+    saved = [get() for get, _ in controls]
+    for _, set_ in controls:
+        set_(2)
+    yield controls
+    for (_, set_), n in zip(controls, saved):
+        set_(n)
+
+
+@pytest.fixture(scope="module")
+def block_study():
+    # 5 strips of 5 photos, a 3 × 3 pattern, 30 % side overlap, four corner
+    # control points: strips joined by few points, a weak block on which the
+    # iteration amplifies last-bit differences (serially with two BLAS
+    # threads against one in the workers: other σ0, iterations and status).
+    config = FlightConfiguration(focal_length=0.153, format_size=0.23, altitude=1500.0, photos_per_strip=5,
+                                 strips=5, side_overlap=0.3, grid=3)
+    return Study(config, ObservationErrors(image_sigma=5e-6, control="corners", fixed_photos=()), cases=4, seed=0,
+                 name="5 × 5 block")
+
+
+def test_multi_strip_block_pool_matches_serial(block_study, two_blas_threads):
+    serial = run_study(block_study, workers=1, progress=False)
+    # Not vacuous: the cases iterated and differ from one another.
+    assert all(c.iterations > 1 for c in serial.cases)
+    assert len({c.sigma0 for c in serial.cases}) == len(serial.cases)
+    pooled = run_study(block_study, workers=2, progress=False)
+    assert_same_study(serial, pooled, "5 × 5 block, process pool (2 workers)")
+    if two_blas_threads:
+        assert _study._blas_threads() == [2] * len(two_blas_threads)  # restored after the study
+
+
+def test_multi_strip_block_dask_threads_match_serial(block_study, two_blas_threads):
+    """Dask workers that are threads of this process: no environment sets
+    their BLAS threads, the cases pin it themselves (concurrently)."""
+    distributed = pytest.importorskip("distributed", reason="the Dask executor needs the 'distributed' package")
+    serial = run_study(block_study, workers=1, progress=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            threaded = run_study(block_study, client=client, progress=False)
+    assert_same_study(serial, threaded, "5 × 5 block, Dask threads")
+
+
+def test_case_runs_with_one_blas_thread(monkeypatch, two_blas_threads):
+    if not two_blas_threads:
+        pytest.skip("no BLAS thread control found in this process (not Linux, or an unknown BLAS)")
+    seen = []
+    real = _study.adjust
+
+    def adjust(*args, **kwargs):
+        seen.append(_study._blas_threads())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(_study, "adjust", adjust)
+    run_case(apollo15_study("all", 0.5, cases=1, seed=SEED), 0)
+    assert seen == [[1] * len(two_blas_threads)]
+    assert _study._blas_threads() == [2] * len(two_blas_threads)
+    # Nested and concurrent pinnings undo only when the last one leaves.
+    with _study._one_blas_thread():
+        with _study._one_blas_thread():
+            assert _study._blas_threads() == [1] * len(two_blas_threads)
+        assert _study._blas_threads() == [1] * len(two_blas_threads)
+    assert _study._blas_threads() == [2] * len(two_blas_threads)

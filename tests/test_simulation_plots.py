@@ -43,7 +43,7 @@ def _failed(case):
     n, m = case.eo_error.shape[0], case.point_error.shape[0]
     nan6, nan3 = np.full((n, 6), np.nan), np.full((m, 3), np.nan)
     return dataclasses.replace(case, status="failed", message="simulated failure", iterations=0, sigma0=math.nan,
-                               redundancy=0, history_sigma0=np.array([math.nan]),
+                               sigma0_apriori=math.nan, redundancy=0, history_sigma0=np.array([math.nan]),
                                history_ratio=np.array([math.nan]), eo_error=nan6, eo_std=nan6.copy(),
                                eo_correction=nan6.copy(), eo_flagged=np.zeros((n, 6), bool),
                                position_cov=np.full((3 * n, 3 * n), np.nan), point_error=nan3,
@@ -104,6 +104,22 @@ def test_no_converged_case_still_plots(cantilever):
     assert bad.n_converged == 0
     for draw in (sp.station_errors_png, sp.centre_points_png, sp.normalized_errors_png, sp.iterations_png):
         _check_png(draw(bad))
+
+
+@needs_matplotlib
+def test_unconverged_study_plots():
+    # Every case stopped by the iteration cap: drawn, marked, no statistics.
+    capped = run_study(dataclasses.replace(cantilever_study(cases=2), max_iterations=1), workers=1)
+    assert capped.n_converged == 0 and {c.status for c in capped.cases} == {"max_iterations"}
+    for draw in (sp.station_errors_png, sp.centre_points_png, sp.normalized_errors_png, sp.iterations_png):
+        _check_png(draw(capped))
+
+
+@needs_matplotlib
+def test_iterations_under_the_seeds_rule(cantilever):
+    seeds = dataclasses.replace(cantilever, study=dataclasses.replace(cantilever.study, stop="wong1974"))
+    assert sp.iterations_png(seeds) != sp.iterations_png(cantilever)  # the rule drawn is the study's
+    _check_png(sp.iterations_png(seeds))
 
 
 def test_rms_matches_study_result(cantilever):

@@ -171,7 +171,10 @@ def _cmd_study(args: argparse.Namespace) -> int:
         files.update({"stations.png": pl.station_errors_png(result), "centre_points.png": pl.centre_points_png(result),
                       "normalized_errors.png": pl.normalized_errors_png(result),
                       "iterations.png": pl.iterations_png(result)})
-    return _finish(args, report, to_json(summary), files)
+    rc = _finish(args, report, to_json(summary), files)
+    # Every case failed (an incomplete datum, say): the study is impossible as
+    # configured. Its report and JSON are written, and say why.
+    return 2 if rc == 0 and result.impossible else rc
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -355,8 +355,11 @@ def iterations_png(result: "StudyResult", cases: int = 5) -> bytes:
     correction relative to its standard error, ``max |Δ|/σ`` (log scale), per
     iteration, with Wong's test ``|Δ| = σ`` (the line 1: a last correction
     above it means σ is not to be trusted) and, dotted, the stopping rule
-    ``correction_tol`` of the study. A converged case ends below the line 1;
-    an oscillating one shows σ₀ level while the ratio does not fall.
+    ``correction_tol`` of the study when it stops by the corrections (the
+    seeds' rule, ``stop="wong1974"``, on the change of σ₀, is named in the
+    legend instead). A converged case ends below the line 1; an oscillating
+    one shows σ₀ level while the ratio does not fall; a case that stopped
+    unconverged is labelled with its status.
 
     Parameters
     ----------
@@ -384,9 +387,14 @@ def iterations_png(result: "StudyResult", cases: int = 5) -> bytes:
     ax0.axhline(result.study.errors.image_sigma * 1e6, color="0.4", ls=":", lw=1.0,
                 label=f"a priori σ₀ = {result.study.errors.image_sigma * 1e6:g} µm")
     ax1.axhline(1.0, color="tab:red", lw=1.2, label="Wong's test: |Δ| = σ")
-    if result.study.correction_tol is not None:
-        ax1.axhline(result.study.correction_tol, color="0.4", ls=":", lw=1.0,
-                    label=f"stopping rule: |Δ| < {result.study.correction_tol:g} σ")
+    st = result.study
+    if st.stop == "corrections":
+        ax1.axhline(st.correction_tol, color="0.4", ls=":", lw=1.0,
+                    label=f"stopping rule: |Δ| < {st.correction_tol:g} σ")
+    else:
+        # The seeds' rule judges the change of σ₀, not the ratio: a line here
+        # would show a threshold the iteration was not stopped by.
+        ax0.plot([], [], ls="none", label=f"stopping rule (wong1974): |Δσ₀| < {st.sigma0_rtol:g} σ₀")
     ax0.set_yscale("log")
     ax1.set_yscale("log")
     ax0.set_ylabel("σ₀ [µm]")

@@ -8,6 +8,11 @@ their σ, and how many cases to run. Every key names its unit::
     cases = 200             # independent cases
     seed = 0                # case c draws from default_rng([seed, c])
     scale = "a posteriori"  # or "a priori"
+    stop = "corrections"    # converged when every correction < correction_tol·σ;
+                            # or "wong1974": the seeds' |Δm0| < sigma0_rtol·σ0
+    correction_tol = 1e-3   # of the correction rule (fraction of σ)
+    sigma0_rtol = 0.01      # of the seeds' rule (fraction of the a-priori σ0)
+    max_iterations = 30     # a case still iterating then is not converged
 
     [flight]
     focal_length_mm = 76.7
@@ -57,7 +62,7 @@ _FLIGHT = {"focal_length_mm", "format_mm", "altitude_km", "photos", "strips", "f
            "pattern", "relief_m", "radius_km", "seed"}
 _ERRORS = {"image_um", "tracking_sigma_v", "tracking_m", "tracking_correlation", "altimeter_m", "attitude_arcsec",
            "control", "control_m", "check", "fixed_photos", "fixed_components"}
-_STUDY = {"name", "cases", "seed", "scale", "max_iterations"}
+_STUDY = {"name", "cases", "seed", "scale", "stop", "correction_tol", "sigma0_rtol", "max_iterations"}
 _START = {"position_m", "attitude_deg", "point_m"}
 
 
@@ -166,9 +171,16 @@ def load_study(path: str | Path) -> Study:
     if scale not in ("a posteriori", "a priori"):
         raise InputError(f"expected \"a posteriori\" or \"a priori\", got {scale!r}", file=str(path),
                          field="study.scale")
+    stop = st.get("stop", "corrections")
+    if stop not in ("corrections", "wong1974"):
+        raise InputError(f'expected "corrections" (every correction below correction_tol·σ) or "wong1974" (the '
+                         f"seeds' |Δm0| < sigma0_rtol·σ0), got {stop!r}", file=str(path), field="study.stop")
     name = st.get("name", path.stem)
     if not isinstance(name, str):
         raise InputError(f"expected a string, got {name!r}", file=str(path), field="study.name")
     return _wrap(path, "study", Study, config, errors, cases=_integer(st.get("cases", 200), path, "study.cases", 1),
                  seed=_integer(st.get("seed", 0), path, "study.seed", 0), approximations=start, scale=scale,
-                 max_iterations=_integer(st.get("max_iterations", 30), path, "study.max_iterations", 1), name=name)
+                 stop=stop, max_iterations=_integer(st.get("max_iterations", 30), path, "study.max_iterations", 1),
+                 correction_tol=number(st.get("correction_tol", 1e-3), path, "study.correction_tol", positive=True),
+                 sigma0_rtol=number(st.get("sigma0_rtol", 0.01), path, "study.sigma0_rtol", positive=True),
+                 name=name)

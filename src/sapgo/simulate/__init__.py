@@ -26,11 +26,13 @@ from ._dtagen import (ALTIMETER_SIGMA, IMAGE_SIGMA, LUNAR_RADIUS, STELLAR_CAMERA
                       true_block)
 from ._experiments import (COMBINATIONS, SIGMA_V, ControlEffectiveness, apollo15_study, cantilever_study,
                            control_effectiveness)
-from ._study import AXES, Case, Nees, Study, StudyResult, Trend, cases_table, points_table, run_case, run_study
+from ._study import (AXES, SIGMA0_CONFIDENCE, STOP_RULES, Case, Failure, Finding, Nees, Sigma0Test, Study, StudyResult,
+                     Trend, cases_table, points_table, run_case, run_study)
 from ._tracking import (CORRELATIONS, ORBITAL_SPEED, TABLE1_INTERVAL, TABLE1_SIGMA_V, TIMING_SIGMA, WONG_1974_TABLE1,
                         TrackingModel, table1)
 
-__all__ = ["AXES", "COMBINATIONS", "Case", "ControlEffectiveness", "Nees", "SIGMA_V", "Study", "StudyResult",
+__all__ = ["AXES", "COMBINATIONS", "Case", "ControlEffectiveness", "Failure", "Finding", "Nees", "SIGMA0_CONFIDENCE",
+           "STOP_RULES", "Sigma0Test", "SIGMA_V", "Study", "StudyResult",
            "Trend", "apollo15_study", "cantilever_study", "cases_table", "control_effectiveness", "points_table", "run_case",
            "run_study",
            "ALTIMETER_SIGMA", "Approximations", "CORRELATIONS", "FlightConfiguration", "IMAGE_SIGMA", "LUNAR_RADIUS",

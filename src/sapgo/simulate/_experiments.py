@@ -102,9 +102,9 @@ class ControlEffectiveness:
         photos k and k + 1) [m] — the seeds' "±7 m in X and Y and ±15 m in
         Z for a single stereo model" is of this kind.
     cases : int
-        Number of cases σ was averaged over (RMS); σ depends on the
-        observations only through the linearisation point, so one case is
-        nearly enough.
+        Number of cases run per combination; σ is the RMS over the converged
+        ones. σ depends on the observations only through the linearisation
+        point, so one case is nearly enough.
     scale : str
     """
 
@@ -133,7 +133,8 @@ def control_effectiveness(sigma_v: Sequence[float] = SIGMA_V,
     """Propagation of variance for every combination of controls (§3.4).
 
     σ is a priori by default (σ0 as stated: a design study predicts before
-    any data exist), averaged (RMS) over ``cases`` simulated cases.
+    any data exist), averaged (RMS) over the converged ones of ``cases``
+    simulated cases (NaN for a combination none of whose cases converged).
     """
     config = config or apollo15_strip()
     sv, combos = tuple(float(s) for s in sigma_v), tuple(combinations)
@@ -143,8 +144,9 @@ def control_effectiveness(sigma_v: Sequence[float] = SIGMA_V,
         for j, name in enumerate(combos):
             st = apollo15_study(name, s, cases=cases, seed=seed, config=config, scale=scale,
                                 approximations=Approximations())
-            runs = [run_case(st, c) for c in range(cases)]
-            ok = [r for r in runs if r.status == "converged"] or runs
+            # σ of a case counts only when its stopping rule fired: an unconverged
+            # iterate's N⁻¹ belongs to no solution. None converged: NaN.
+            ok = [r for r in (run_case(st, c) for c in range(cases)) if r.status == "converged"]
             truth = _truth(config)
             if centre is None:
                 n = truth.n_photos
@@ -153,6 +155,8 @@ def control_effectiveness(sigma_v: Sequence[float] = SIGMA_V,
                 model = np.full((len(sv), len(combos), n - 1, 3), np.nan)
                 ids, centre_ids = list(truth.photo_ids), truth.centre_point_ids
                 models = [truth.shared_points(k, k + 1) for k in range(n - 1)]
+            if not ok:
+                continue
             var = np.mean([r.point_std ** 2 for r in ok], axis=0)
             centre[i, j] = np.sqrt(var[truth.centre_point])
             station[i, j] = np.sqrt(np.mean([r.eo_std[:, :3] ** 2 for r in ok], axis=0))

@@ -3,14 +3,24 @@ by SAPGO-A, and the tests of whether σ0²N⁻¹ predicted their true errors
 (Wong 1974 §3.3, Tables 2–7; 1975, "Lunar phototriangulation").
 
 A case is a pure function of ``(study, case)``: its errors come from
-``numpy.random.default_rng([study.seed, case])`` and nothing else, so a study
-gives the same numbers serially, on a local process pool, or on a Dask
-cluster, in any order of completion.
+``numpy.random.default_rng([study.seed, case])`` and nothing else, and it is
+computed with one BLAS thread wherever it runs (:func:`run_case`), so a study
+gives the same numbers, bit for bit, serially, on a local process pool, or on
+a Dask cluster of the same machines, in any order of completion.
+
+A case counts in the statistics only if the engine's stopping rule fired
+(status ``"converged"``); the others keep their status and the engine's
+message, and are reported by reason (:meth:`StudyResult.failures`). The
+verdict (:meth:`StudyResult.findings`) is a ladder whose first rung that
+fails is the headline: no case converged; σ0 grossly off its a-priori value
+in most cases; σ under-covers the true errors; σ over-states them; only if
+none fails, σ covers them.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import functools
 import math
 import os
@@ -18,18 +28,116 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Literal, Sequence
+from typing import Callable, Literal, Sequence
 
 import numpy as np
+import scipy.linalg  # noqa: F401 - loads SciPy's BLAS now, so that _one_blas_thread finds it
 from scipy import stats
 
 from ..bundle import adjust
 from ..errors import SapgoError
-from ..statistics import Coverage, coverage, nan_rms
+from ..statistics import Coverage, coverage, nan_rms, variance_factor_test
 from ._dtagen import Approximations, FlightConfiguration, ObservationErrors, TrueBlock, generate, true_block
 
 Scale = Literal["a posteriori", "a priori"]
+Stop = Literal["corrections", "wong1974"]
+STOP_RULES = ("corrections", "wong1974")
 AXES = ("X", "Y", "Z")
+#: Confidence of the χ² interval of m0/σ0 that each case's σ0 is tested against.
+SIGMA0_CONFIDENCE = 0.95
+
+
+# ---------------------------------------------------------------------------
+# one BLAS thread per case
+#
+# A multi-threaded BLAS splits its sums between threads, in an order that
+# depends on the number of threads: the same case adjusted with 2 threads
+# (a serial run on a 2-core machine) and with 1 (a pool worker, which gets
+# OPENBLAS_NUM_THREADS=1) differs in the last bits, and on a weak block the
+# iteration amplifies that to different σ0, iterations and status. The
+# environment variable only acts when a library is loaded, so a running
+# process is pinned through the libraries' own calls. (threadpoolctl does
+# the same, but by design lets only the first thread that limits OpenBLAS
+# change it again: a case on a Dask worker thread could not pin it.)
+
+#: (library file name contains, getter, setter) of the thread-count calls;
+#: NumPy's and SciPy's wheels bundle OpenBLAS with a prefix and, for 64-bit
+#: integers, a suffix.
+_BLAS_CALLS = (("openblas", "openblas_get_num_threads", "openblas_set_num_threads"),
+               ("openblas", "openblas_get_num_threads64_", "openblas_set_num_threads64_"),
+               ("openblas", "scipy_openblas_get_num_threads", "scipy_openblas_set_num_threads"),
+               ("openblas", "scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
+               ("mkl_rt", "MKL_Get_Max_Threads", "MKL_Set_Num_Threads"),
+               ("blis", "bli_thread_get_num_threads", "bli_thread_set_num_threads"))
+_blas_handles: dict[str, list[tuple[Callable[[], int], Callable[[int], None]]]] = {}
+_blas_lock = threading.Lock()
+_blas_depth = 0
+_blas_saved: list[tuple[Callable[[int], None], int]] = []
+
+
+def _blas_controls() -> list[tuple[Callable[[], int], Callable[[int], None]]]:
+    """(get, set) of the thread count of every BLAS library loaded in this
+    process (NumPy's and SciPy's each bundle one). Linux only (the loaded
+    libraries are read from /proc/self/maps); elsewhere none are found and a
+    process keeps its BLAS threads — results are then bit-identical between
+    executors only where the pool's one-thread environment applies."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as f:
+            fields = (line.split(None, 5) for line in f)
+            paths = {x[5].strip() for x in fields if len(x) == 6 and x[5].startswith("/")}
+    except OSError:
+        return []
+    out = []
+    for path in sorted(paths):
+        base = os.path.basename(path).lower()
+        if not any(lib in base for lib, _, _ in _BLAS_CALLS) or ".so" not in base:
+            continue
+        if path not in _blas_handles:
+            try:
+                dll = ctypes.CDLL(path)  # already loaded: the same library, not a second copy
+            except OSError:
+                dll = None
+            pairs = [(getattr(dll, g), getattr(dll, st)) for lib, g, st in _BLAS_CALLS
+                     if dll is not None and lib in base and hasattr(dll, g) and hasattr(dll, st)]
+            _blas_handles[path] = pairs[:1]  # one pair per library: the others are aliases
+        out.extend(_blas_handles[path])
+    return out
+
+
+@contextlib.contextmanager
+def _one_blas_thread():
+    """Every loaded BLAS at one thread while the block runs, restored after.
+
+    Re-entrant and thread-safe: concurrent cases (Dask threads) share one
+    pinning, undone when the last of them leaves."""
+    global _blas_depth, _blas_saved
+    with _blas_lock:
+        if _blas_depth == 0:
+            _blas_saved = [(set_, int(get())) for get, set_ in _blas_controls()]
+            for set_, n in _blas_saved:
+                if n != 1:
+                    set_(1)
+        _blas_depth += 1
+    try:
+        yield
+    finally:
+        with _blas_lock:
+            _blas_depth -= 1
+            if _blas_depth == 0:
+                for set_, n in _blas_saved:
+                    if n != 1:
+                        set_(n)
+                _blas_saved = []
+
+
+def _blas_threads() -> list[int]:
+    """Current thread count of every loaded BLAS (for tests and diagnostics)."""
+    with _blas_lock:
+        return [int(get()) for get, _ in _blas_controls()]
+
+
+# ---------------------------------------------------------------------------
+# the study and its cases
 
 
 @dataclass(frozen=True)
@@ -52,12 +160,25 @@ class Study:
         σ reported and judged: a posteriori (σ0 computed, as SAPGO-A printed;
         judged against Student's t with the redundancy) or a priori (σ0 as
         stated; judged against the normal law).
+    stop : {"corrections", "wong1974"}
+        The stopping rule of :func:`sapgo.bundle.adjust`: ``"corrections"``
+        (default) stops when every correction is below ``correction_tol``·σ;
+        ``"wong1974"`` is the seeds' ``|m0_i − m0_(i−1)| < sigma0_rtol·σ0``.
+        Only a case whose rule fired counts as converged.
     max_iterations : int
-    sigma0_rtol, correction_tol : float or None
-        The stopping rules of :func:`sapgo.bundle.adjust` (the seeds'
-        ``|Δσ0| < 0.01 σ0`` by default).
+        ≥ 1; a case that reaches it unconverged is ``"max_iterations"``.
+    sigma0_rtol : float
+        Of the seeds' rule, > 0 (a fraction of the a-priori σ0).
+    correction_tol : float
+        Of the correction rule, > 0 (a fraction of σ).
     name : str
         A label for reports.
+
+    Raises
+    ------
+    ValueError
+        A non-positive number of cases, an unknown scale or stopping rule,
+        max_iterations below 1, a tolerance that is not a positive number.
     """
 
     config: FlightConfiguration
@@ -66,9 +187,10 @@ class Study:
     seed: int = 0
     approximations: Approximations = field(default_factory=Approximations)
     scale: Scale = "a posteriori"
+    stop: Stop = "corrections"
     max_iterations: int = 30
-    sigma0_rtol: float | None = 0.01
-    correction_tol: float | None = 1e-3
+    sigma0_rtol: float = 0.01
+    correction_tol: float = 1e-3
     name: str = ""
 
     def __post_init__(self) -> None:
@@ -76,12 +198,23 @@ class Study:
             raise ValueError(f"study: cases must be a positive integer, got {self.cases!r}")
         if self.scale not in ("a posteriori", "a priori"):
             raise ValueError(f"study: scale must be 'a posteriori' or 'a priori', got {self.scale!r}")
+        if self.stop not in STOP_RULES:
+            raise ValueError(f"study: stop must be 'corrections' or 'wong1974', got {self.stop!r}")
+        if isinstance(self.max_iterations, bool) or int(self.max_iterations) != self.max_iterations \
+                or self.max_iterations < 1:
+            raise ValueError(f"study: max_iterations must be an integer ≥ 1, got {self.max_iterations!r}")
+        for name in ("correction_tol", "sigma0_rtol"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ValueError(f"study: {name} must be a positive number, got {v!r}")
 
 
 @functools.lru_cache(maxsize=8)
 def _truth(config: FlightConfiguration) -> TrueBlock:
-    # The truth depends on the configuration alone: computed once per process.
-    return true_block(config)
+    # The truth depends on the configuration alone: computed once per process,
+    # with one BLAS thread like the cases, whichever call comes first.
+    with _one_blas_thread():
+        return true_block(config)
 
 
 @dataclass
@@ -92,12 +225,19 @@ class Case:
     ----------
     case : int
     status : str
-        The iteration's status, or ``"failed"`` when the adjustment raised
-        (``message`` says why; the arrays are then NaN).
+        The iteration's status (``"converged"`` only when the study's
+        stopping rule fired; ``"max_iterations"``, ``"diverging"``,
+        ``"oscillating"``, ``"stalled"``), or ``"failed"`` when the
+        adjustment raised (the arrays are then NaN).
     message : str
+        The engine's words for the status: how it converged, or why not (the
+        exception's message for a failed case, e.g. which datum directions
+        are free).
     iterations : int
     sigma0 : float
-        Computed σ0 [m].
+        Computed σ0 (m0) [m]; NaN for a failed case.
+    sigma0_apriori : float
+        The a-priori σ0 the adjustment used [m]; NaN for a failed case.
     redundancy : int
     history_sigma0, history_ratio : ndarray, shape (iterations + 1,), (iterations + 1,)
         σ0 and max |Δ|/σ per iteration (NaN at iteration 0).
@@ -111,6 +251,9 @@ class Case:
     point_error, point_std, point_correction : ndarray, shape (m, 3)
         Of every point of the truth (NaN for points not adjusted; check
         points: intersected minus true, no correction).
+    geometry : str
+        The weak directions of the block the adjustment found, in words
+        (``"; "``-joined; empty when none).
     """
 
     case: int
@@ -118,6 +261,7 @@ class Case:
     message: str
     iterations: int
     sigma0: float
+    sigma0_apriori: float
     redundancy: int
     history_sigma0: np.ndarray
     history_ratio: np.ndarray
@@ -129,23 +273,30 @@ class Case:
     point_error: np.ndarray
     point_std: np.ndarray
     point_correction: np.ndarray
+    geometry: str = ""
 
 
 def run_case(study: Study, case: int) -> Case:
     """Generate case ``case`` of ``study`` and adjust it (no randomness but
-    ``default_rng([study.seed, case])``)."""
+    ``default_rng([study.seed, case])``; every BLAS at one thread, so that the
+    numbers do not depend on where the case runs)."""
+    with _one_blas_thread():
+        return _run_case(study, case)
+
+
+def _run_case(study: Study, case: int) -> Case:
     truth = _truth(study.config)
     n, m = truth.n_photos, truth.n_points
     rng = np.random.default_rng([study.seed, case])
     sim = generate(study.config, study.errors, rng, approximations=study.approximations, truth=truth)
     try:
-        res = adjust(sim.block, scale=study.scale, max_iterations=study.max_iterations,
-                     sigma0_rtol=study.sigma0_rtol, correction_tol=study.correction_tol)
+        res = adjust(sim.block, scale=study.scale, stop=study.stop, max_iterations=study.max_iterations,
+                     correction_tol=study.correction_tol, sigma0_rtol=study.sigma0_rtol)
     except (SapgoError, np.linalg.LinAlgError) as exc:  # one failed case, not a failed study
         nan6, nan3 = np.full((n, 6), np.nan), np.full((m, 3), np.nan)
-        return Case(case, "failed", str(exc), 0, math.nan, 0, np.array([math.nan]), np.array([math.nan]),
-                    nan6, nan6.copy(), nan6.copy(), np.zeros((n, 6), bool), np.full((3 * n, 3 * n), np.nan),
-                    nan3, nan3.copy(), nan3.copy())
+        return Case(case, "failed", str(exc), 0, math.nan, math.nan, 0, np.array([math.nan]),
+                    np.array([math.nan]), nan6, nan6.copy(), nan6.copy(), np.zeros((n, 6), bool),
+                    np.full((3 * n, 3 * n), np.nan), nan3, nan3.copy(), nan3.copy())
     eo_err, pt_err = sim.true_errors(res)
     eo_sd, pt_sd = sim.standard_errors(res)
     ph = {p: k for k, p in enumerate(res.photo_ids)}
@@ -159,14 +310,17 @@ def run_case(study: Study, case: int) -> Case:
     six = cov.reshape(n, 6, n, 6)
     hist = res.lsq.history
     return Case(case, res.lsq.status, res.lsq.message, res.lsq.iterations, float(res.sigma0),
-                int(res.lsq.redundancy), np.array([h.sigma0 for h in hist]),
+                float(res.sigma0_apriori), int(res.lsq.redundancy), np.array([h.sigma0 for h in hist]),
                 np.array([math.nan] + [h.max_correction_ratio for h in hist[1:]]),
                 eo_err, eo_sd, eo_corr, res.orientation_flagged[order],
-                six[:, :3, :, :3].reshape(3 * n, 3 * n), pt_err, pt_sd, pt_corr)
+                six[:, :3, :, :3].reshape(3 * n, 3 * n), pt_err, pt_sd, pt_corr,
+                "; ".join(res.geometry))
 
 
 def _run_chunk(study: Study, cases: Sequence[int]) -> list[Case]:
-    return [run_case(study, c) for c in cases]
+    # One pinning for the whole chunk (run_case's own nests inside it).
+    with _one_blas_thread():
+        return [run_case(study, c) for c in cases]
 
 
 class _Progress:
@@ -211,7 +365,9 @@ def run_study(study: Study, *, workers: int | None = None, scheduler: str | None
     -------
     StudyResult
         Cases in case order, whatever the executor: the numbers are those of
-        a serial run, bit for bit.
+        a serial run, bit for bit (every case is computed with one BLAS
+        thread, here as in the workers; across machines of other CPUs the
+        BLAS kernels, and so the last bits, may differ).
     """
     t0 = time.perf_counter()
     K = int(study.cases)
@@ -353,7 +509,10 @@ class Trend:
     against station number, and its σ predicted by the adjustment's own joint
     covariance of all stations, ``σ_b² = aᵀ C a`` (a the slope's weights).
     If σ0²N⁻¹ is right, ``z = b/σ_b`` is standard normal; a drift that σ
-    hides shows as ``mean z² ≫ 1``.
+    hides shows as ``mean z² ≫ 1``. The test is one-sided: slopes much
+    smaller than predicted (``mean z² ≪ 1``) are no accumulation — σ there
+    over-states the errors, which the coverage judges
+    (:meth:`StudyResult.findings`).
 
     Attributes
     ----------
@@ -365,10 +524,12 @@ class Trend:
     mean_z2 : float
         Mean of z² over the cases (1 if σ is right).
     p_value : float
-        Of ``Σ z² ~ χ²(K)``, two-sided.
+        Upper tail of ``Σ z² ~ χ²(K)``: the probability of slopes this much
+        larger than predicted if σ were right.
     cases : int
     consistent : bool
-        ``p_value ≥ 0.01``.
+        False only when the true slopes are significantly larger than
+        predicted: ``mean z² > 1`` and ``p_value < 0.01``.
     """
 
     axis: str
@@ -393,12 +554,113 @@ class Nees:
     consistent: bool
 
 
+@dataclass(frozen=True)
+class Sigma0Test:
+    """The χ² test of every converged case's computed σ0 against its a-priori
+    value (:func:`sapgo.statistics.variance_factor_test`, two-sided at
+    ``confidence``), counted over the cases.
+
+    A converged case whose m0/σ0 lies far outside its interval is a case the
+    weights do not describe (a model or data error, or a solution that is
+    not the minimum on a weak block); its a posteriori σ, scaled by that m0,
+    can "cover" anything.
+
+    Attributes
+    ----------
+    cases : int
+        Converged cases with redundancy > 0 (those tested).
+    outside, above, below : int
+        Of those, m0/σ0 outside its interval; above it; below it.
+    median_ratio : float
+        Median m0/σ0 over the tested cases (NaN if none).
+    confidence : float
+    p_value : float
+        Probability of at least ``outside`` cases outside if every σ0 were
+        right (each outside with probability ``1 − confidence``; binomial).
+    """
+
+    cases: int
+    outside: int
+    above: int
+    below: int
+    median_ratio: float
+    confidence: float
+    p_value: float
+
+    @property
+    def gross(self) -> bool:
+        """Most tested cases outside their interval: σ0 itself refutes the
+        weights, and no coverage can be read as σ covering the errors."""
+        return self.cases > 0 and 2 * self.outside > self.cases
+
+    @property
+    def significant(self) -> bool:
+        """More cases outside than chance explains (binomial p < 0.01)."""
+        return self.cases > 0 and self.p_value < 0.01
+
+
+@dataclass(frozen=True)
+class Failure:
+    """Cases that did not converge for one reason: one status and the
+    engine's message for it.
+
+    Attributes
+    ----------
+    status : str
+        ``"failed"`` (the adjustment raised), ``"max_iterations"``,
+        ``"diverging"``, ``"oscillating"``, ``"stalled"``.
+    message : str
+    cases : tuple of int
+        The case numbers, ascending.
+    """
+
+    status: str
+    message: str
+    cases: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One sentence of the verdict.
+
+    Attributes
+    ----------
+    level : {"finding", "warning"}
+        ``"warning"``: σ fails, or something limits what the study shows.
+    text : str
+    """
+
+    level: Literal["finding", "warning"]
+    text: str
+
+
+def _reasons(failures: Sequence[Failure]) -> str:
+    """The failures in words, by status: count and the most frequent message."""
+    by: dict[str, list[Failure]] = {}
+    for f in failures:
+        by.setdefault(f.status, []).append(f)
+    parts = []
+    for status, group in by.items():
+        n = sum(len(f.cases) for f in group)
+        top = max(group, key=lambda f: len(f.cases))  # the first of the most frequent
+        more = len(group) - 1
+        parts.append(f"{n} {status.replace('_', ' ')}: {top.message}"
+                     + (f" (and {more} other message{'s' if more > 1 else ''})" if more else ""))
+    return "; ".join(parts)
+
+
+def _fractions(cov: Sequence[Coverage]) -> str:
+    return "; ".join(f"{100 * c.observed:.1f} % within {c.k:g}σ against the law's {100 * c.expected:.1f} %"
+                     for c in cov)
+
+
 @dataclass
 class StudyResult:
     """All cases of a study and the statistics over them.
 
-    Statistics use the cases whose iteration converged (``converged``);
-    the others are counted and reported, not hidden.
+    Statistics use the cases whose iteration converged by the study's
+    stopping rule (``converged``); the others are counted and reported with
+    their reasons (:meth:`failures`), not hidden.
 
     Attributes
     ----------
@@ -435,6 +697,46 @@ class StudyResult:
         return int(self.converged.sum())
 
     @property
+    def impossible(self) -> bool:
+        """Every case failed with an exception (status ``"failed"``: e.g. an
+        incomplete datum): the study cannot be run as configured."""
+        return bool(self.cases) and all(c.status == "failed" for c in self.cases)
+
+    def failures(self) -> list[Failure]:
+        """The cases that did not converge, grouped by status and message, in
+        the order of their first case."""
+        groups: dict[tuple[str, str], list[int]] = {}
+        for c in self.cases:
+            if c.status != "converged":
+                groups.setdefault((c.status, c.message), []).append(c.case)
+        return [Failure(s, m, tuple(cs)) for (s, m), cs in groups.items()]
+
+    @property
+    def sigma0_ratio(self) -> np.ndarray:
+        """m0/σ0 of every case, shape (K,) (NaN for failed cases)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.array([c.sigma0 / c.sigma0_apriori for c in self.cases], dtype=float)
+
+    def sigma0_test(self, confidence: float = SIGMA0_CONFIDENCE) -> Sigma0Test:
+        """χ² test of each converged case's σ0, counted (:class:`Sigma0Test`)."""
+        alpha = 1.0 - confidence
+        ratios, above, below = [], 0, 0
+        for c in self.cases:
+            if c.status != "converged":
+                continue
+            t = variance_factor_test(c.sigma0, c.sigma0_apriori, c.redundancy, alpha=alpha)
+            if t is None:  # no redundancy: σ0 not estimable, nothing to test
+                continue
+            r = c.sigma0 / c.sigma0_apriori
+            ratios.append(r)
+            above += r > t.high
+            below += r < t.low
+        n, out = len(ratios), above + below
+        p = float(stats.binom.sf(out - 1, n, alpha)) if n else 1.0
+        return Sigma0Test(n, int(out), int(above), int(below), float(np.median(ratios)) if n else math.nan,
+                          confidence, p)
+
+    @property
     def free_stations(self) -> np.ndarray:
         """Stations with at least one free position component (indices)."""
         return np.flatnonzero(np.any(self._stack("eo_std")[:, :, :3] > 0, axis=(0, 2))) if self.n_converged \
@@ -458,6 +760,18 @@ class StudyResult:
 
     def correction_rms(self, which: Literal["stations", "points"] = "stations") -> np.ndarray:
         return nan_rms(self.eo("correction") if which == "stations" else self.points("correction"))
+
+    def overstatement(self) -> float:
+        """Expected RMS over true RMS of the free station positions, pooled
+        over converged cases, stations and X, Y, Z: 1 if σ is right; N > 1
+        where σ over-states the true errors N×. NaN without free positions,
+        inf when the true errors vanish."""
+        e, s = self.eo("error")[:, :, :3], self.eo("std")[:, :, :3]
+        ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
+        if not ok.any():
+            return math.nan
+        true = float(np.sqrt(np.mean(e[ok] ** 2)))
+        return float(np.sqrt(np.mean(s[ok] ** 2))) / true if true > 0 else math.inf
 
     def flagged_fraction(self) -> np.ndarray:
         """Per station and component, the fraction of converged cases whose
@@ -488,6 +802,13 @@ class StudyResult:
         return _clustered_coverage(e.reshape(K, -1) if K else e.ravel(), s.reshape(K, -1) if K else s.ravel(),
                                    confidence, self.dof)
 
+    def station_coverage(self, confidence: float = 0.99) -> dict[int, list[Coverage]]:
+        """Per free station (index), the coverage of its X_c, Y_c, Z_c true
+        errors within 1σ, 2σ, 3σ over the converged cases (as
+        :meth:`coverage` with ``station``, the cases stacked once)."""
+        e, s = self.eo("error")[:, :, :3], self.eo("std")[:, :, :3]
+        return {int(k): _clustered_coverage(e[:, k], s[:, k], confidence, self.dof) for k in self.free_stations}
+
     def nees(self) -> list[Nees]:
         """Per free station, the χ² test of its 3D position error."""
         ok = [c for c in self.cases if c.status == "converged"]
@@ -510,7 +831,8 @@ class StudyResult:
         return out
 
     def trend(self) -> list[Trend]:
-        """Per axis, the test of systematic error accumulation along the strip."""
+        """Per axis, the one-sided test of systematic error accumulation
+        along the strip: true slopes larger than σ predicts."""
         ok = [c for c in self.cases if c.status == "converged"]
         steps = self.truth.step.astype(float)
         out = []
@@ -522,6 +844,8 @@ class StudyResult:
                 if free.sum() < 3:
                     continue
                 x = steps[free] - steps[free].mean()
+                if not x.any():  # every free station at one step: no slope
+                    continue
                 w = x / (x @ x)
                 b.append(float(w @ c.eo_error[free, a]))
                 sb.append(float(np.sqrt(max(w @ C[np.ix_(free, free)] @ w, 0.0))))
@@ -530,68 +854,135 @@ class StudyResult:
             b, sb = np.array(b), np.array(sb)
             z2 = (b / sb) ** 2
             total = float(z2.sum())
-            p = 2 * min(stats.chi2.cdf(total, z2.size), stats.chi2.sf(total, z2.size))
+            # Upper tail only: slopes smaller than predicted are no accumulation.
+            p = float(stats.chi2.sf(total, z2.size))
+            mean = float(z2.mean())
             out.append(Trend(axis, float(np.sqrt(np.mean(b ** 2))), float(np.sqrt(np.mean(sb ** 2))),
-                             float(z2.mean()), float(p), int(z2.size), bool(p >= 0.01)))
+                             mean, p, int(z2.size), not (mean > 1.0 and p < 0.01)))
         return out
 
-    def verdict(self) -> list[str]:
-        """Findings in words: where σ covers the true errors and where not,
-        and whether Wong's validity test said so."""
-        words = []
+    # -- the verdict ------------------------------------------------------
+    def findings(self) -> list[Finding]:
+        """The verdict in words, the headline first.
+
+        The headline is the first rung of this ladder that fails:
+
+        1. no case converged (the reasons; no statistics);
+        2. σ0 fails its χ² test in most converged cases — σ0 is N× the
+           a-priori value, and σ is not judged to cover anything;
+        3. σ under-covers the true errors: a station with too few within 3σ,
+           or too few over all stations within 1σ, 2σ or 3σ;
+        4. σ over-states them: too many within 1σ, 2σ or 3σ over all
+           stations (N = expected RMS / true RMS);
+        5. else σ covers the true errors — within the intervals on both sides.
+
+        Rungs 2–4 that fail after the first follow it; then the cases that
+        did not converge and why, σ0 outside its interval in more cases than
+        chance, Wong's test, the trend test, and the weak geometry the
+        engine named (the free motion of a hinged block), converged or not.
+        """
         K, k_ok = len(self.cases), self.n_converged
-        if k_ok < K:
-            bad = {}
-            for c in self.cases:
-                if c.status != "converged":
-                    bad[c.status] = bad.get(c.status, 0) + 1
-            words.append(f"{K - k_ok} of {K} cases did not converge ("
-                         + ", ".join(f"{v} {s.replace('_', ' ')}" for s, v in bad.items())
-                         + "); the statistics use the converged cases only")
+        fails = self.failures()
+        # The block's free or weak motion, as the engine named it, converged
+        # or not: it is often why a case did not converge.
+        weak = [c for c in self.cases if c.geometry]
+        weak_words = ([Finding("warning", f"weak geometry in {len(weak)} of {K} cases (case {weak[0].case}: "
+                                          f"{weak[0].geometry})")] if weak else [])
         if not k_ok:
-            return words
+            what = "no case converged" + (" — the study is impossible as configured" if self.impossible else "")
+            return [Finding("warning", f"{what}: {_reasons(fails)}; no statistics")] + weak_words
         ids = self.truth.photo_ids
-        flag, fs = self.flagged_fraction(), self.free_stations
-        # Under-covered: fewer within 3σ than the law says, beyond the
-        # binomial interval of this many cases.
-        cov3 = [self.coverage(station=int(k))[2] for k in fs]
-        under = [ids[k] for k, c in zip(fs, cov3) if c.high < c.expected]
-        flagged = [ids[k] for k in fs if np.nanmax(flag[k, :3]) > 0.5]
-        if under:
-            words.append(f"σ does NOT cover the true errors of stations {', '.join(under)} "
-                         f"(fewer than 99 % within 3σ)")
-            miss = [s for s in under if s not in flagged]
-            if miss:
-                words.append(f"Wong's validity test (last correction > σ) did not fire in most cases for "
-                             f"stations {', '.join(miss)}: σ there fails undetected")
-            else:
-                words.append("Wong's validity test fired (last correction > σ in most cases) at every such "
-                             "station")
+        head: list[Finding] = []
+        s0 = self.sigma0_test()
+        if s0.gross:
+            r = s0.median_ratio
+            cause = ("a model or data error, or weak geometry (a solution that is no minimum)" if r > 1 else
+                     "the stated σ are far too pessimistic, or the observations are not independent")
+            head.append(Finding("warning", f"σ0 is {r:.3g}× the a-priori value (median m0/σ0; outside its "
+                                           f"{100 * s0.confidence:g} % χ² interval in {s0.outside} of {s0.cases} "
+                                           f"converged cases): {cause} — σ is not judged to cover anything"))
+        pooled = self.coverage()
+        fs = self.free_stations
+        under_st: list[str] = []
+        under: list[Coverage] = []
+        if not pooled or not pooled[0].count:
+            head.append(Finding("finding", "no free station position: nothing for σ to cover"))
         else:
-            words.append(f"σ covers the true errors of every station (the fraction within 3σ agrees with "
-                         f"the law to the binomial interval of {k_ok} cases)")
-        if flagged and not under:
-            words.append(f"last corrections exceed σ in most cases at stations {', '.join(flagged)}, "
-                         f"yet σ covers the true errors there")
+            by_station = self.station_coverage()
+            # Too few within 3σ at a station, beyond the interval of this many cases.
+            under_st = [ids[k] for k, cov in by_station.items() if cov[2].high < cov[2].expected]
+            under = [c for c in pooled if c.high < c.expected]
+            over = [c for c in pooled if c.low > c.expected]
+            if under_st or under:
+                words = (f"σ does NOT cover the true errors of stations {', '.join(under_st)} (fewer than 99 % "
+                         f"within 3σ)" if under_st else "σ does NOT cover the true errors of the stations")
+                if under:
+                    words += f"; over all stations {_fractions(under)}"
+                head.append(Finding("warning", words))
+            if over:
+                n_over = self.overstatement()
+                head.append(Finding("warning", f"σ over-states the errors {n_over:.3g}× (expected RMS {n_over:.3g}× "
+                                               f"the true RMS of the station positions; {_fractions(over)})"))
+            if not head:
+                head.append(Finding("finding", f"σ covers the true errors of every station (the fractions within "
+                                               f"1σ, 2σ and 3σ agree with the law, neither fewer nor more, to the "
+                                               f"intervals of {k_ok} cases)"))
+        out = head[:1]
+        if k_ok < K:
+            out.append(Finding("warning", f"{K - k_ok} of {K} cases did not converge — {_reasons(fails)}; the "
+                                          f"statistics use the {k_ok} converged cases only"))
+        out.extend(head[1:])
+        if s0.significant and not s0.gross:
+            out.append(Finding("warning", f"m0/σ0 outside its {100 * s0.confidence:g} % χ² interval in {s0.outside} "
+                                          f"of {s0.cases} converged cases ({s0.above} above, {s0.below} below; "
+                                          f"{100 * (1 - s0.confidence):g} % expected by chance)"))
+        flag = self.flagged_fraction()
+        flagged = [ids[k] for k in fs if np.nanmax(flag[k, :3]) > 0.5]
+        # Did Wong's test (last correction > σ) see what the true errors show?
+        if under_st:
+            miss = [s for s in under_st if s not in flagged]
+            out.append(Finding("warning", f"Wong's validity test (last correction > σ) did not fire in most cases "
+                                          f"for stations {', '.join(miss)}: σ fails undetected") if miss else
+                       Finding("finding", "Wong's validity test fired (last correction > σ in most cases) at every "
+                                          "such station"))
+        elif under:
+            out.append(Finding("warning", "Wong's validity test (last correction > σ) did not fire in most cases "
+                                          "at any station: σ fails undetected") if not flagged else
+                       Finding("finding", f"Wong's validity test fired (last correction > σ in most cases) at "
+                                          f"stations {', '.join(flagged)}"))
+        elif flagged:
+            out.append(Finding("finding", f"last corrections exceed σ in most cases at stations {', '.join(flagged)}, "
+                                          f"yet the true errors show no σ too small there"))
         for t in self.trend():
             if not t.consistent:
-                words.append(f"systematic accumulation along the strip in {t.axis}: true slopes "
-                             f"{t.slope_rms:.3g} m/station RMS against {t.predicted_rms:.3g} predicted "
-                             f"(mean z² {t.mean_z2:.2f}, p = {t.p_value:.2g})")
-        return words
+                out.append(Finding("warning", f"systematic accumulation along the strip in {t.axis}: true slopes "
+                                              f"{t.slope_rms:.3g} m/station RMS against {t.predicted_rms:.3g} "
+                                              f"predicted (mean z² {t.mean_z2:.2f}, p = {t.p_value:.2g})"))
+        return out + weak_words
+
+    def verdict(self) -> list[str]:
+        """:meth:`findings` as sentences, the headline first."""
+        return [f.text for f in self.findings()]
+
+    @property
+    def headline(self) -> str:
+        """The first sentence of the verdict: the first rung that fails."""
+        return self.findings()[0].text
 
 
 def cases_table(result: StudyResult) -> tuple[list[str], list[list]]:
-    """All cases' raw numbers, one row per case, station and component."""
+    """All cases' raw numbers, one row per case, station and component (with
+    the status and the engine's message, so a case that did not converge
+    says why)."""
     comps = ("X_c", "Y_c", "Z_c", "omega", "phi", "kappa")
-    header = ["case", "status", "iterations", "sigma0", "station", "component", "true_error", "std",
-              "last_correction", "flagged"]
+    header = ["case", "status", "message", "iterations", "sigma0", "sigma0_apriori", "station", "component",
+              "true_error", "std", "last_correction", "flagged"]
     rows = []
     for c in result.cases:
         for k, sid in enumerate(result.truth.photo_ids):
             for j, comp in enumerate(comps):
-                rows.append([c.case, c.status, c.iterations, c.sigma0, sid, comp, c.eo_error[k, j],
-                             c.eo_std[k, j], c.eo_correction[k, j], bool(c.eo_flagged[k, j])])
+                rows.append([c.case, c.status, c.message, c.iterations, c.sigma0, c.sigma0_apriori, sid, comp,
+                             c.eo_error[k, j], c.eo_std[k, j], c.eo_correction[k, j], bool(c.eo_flagged[k, j])])
     return header, rows
 
 
@@ -609,4 +1000,5 @@ def points_table(result: StudyResult) -> tuple[list[str], list[list]]:
     return header, rows
 
 
-__all__ = ["AXES", "Case", "Nees", "Study", "StudyResult", "Trend", "cases_table", "points_table", "run_case", "run_study"]
+__all__ = ["AXES", "Case", "Failure", "Finding", "Nees", "SIGMA0_CONFIDENCE", "STOP_RULES", "Sigma0Test", "Study",
+           "StudyResult", "Trend", "cases_table", "points_table", "run_case", "run_study"]
