@@ -873,7 +873,9 @@ class StudyResult:
         3. σ under-covers the true errors: a station with too few within 3σ,
            or too few over all stations within 1σ, 2σ or 3σ;
         4. σ over-states them: too many within 1σ, 2σ or 3σ over all
-           stations (N = expected RMS / true RMS);
+           stations, and N = expected RMS / true RMS above 1 by more than its
+           sampling error (3/√(2K)); too many within kσ with the RMS right is
+           a lighter tail, said as a finding;
         5. else σ covers the true errors — within the intervals on both sides.
 
         Rungs 2–4 that fail after the first follow it; then the cases that
@@ -919,14 +921,25 @@ class StudyResult:
                 if under:
                     words += f"; over all stations {_fractions(under)}"
                 head.append(Finding("warning", words))
-            if over:
-                n_over = self.overstatement()
+            n_over = self.overstatement()
+            # σ over-states only if the RMS ratio says so beyond its own
+            # sampling error (relative ≈ 1/√(2K), K cases as independent
+            # clusters); more within 3σ than the law with the RMS right is a
+            # tail lighter than normal, not σ too large.
+            over_rms = bool(n_over > 1.0 + 3.0 / math.sqrt(2.0 * k_ok))
+            if over and over_rms:
                 head.append(Finding("warning", f"σ over-states the errors {n_over:.3g}× (expected RMS {n_over:.3g}× "
                                                f"the true RMS of the station positions; {_fractions(over)})"))
             if not head:
                 head.append(Finding("finding", f"σ covers the true errors of every station (the fractions within "
                                                f"1σ, 2σ and 3σ agree with the law, neither fewer nor more, to the "
-                                               f"intervals of {k_ok} cases)"))
+                                               f"intervals of {k_ok} cases)" if not over else
+                                    f"σ covers the true errors of every station (expected RMS {n_over:.3g}× the "
+                                    f"true RMS; none fewer within 1σ, 2σ, 3σ than the law, to the intervals of "
+                                    f"{k_ok} cases)"))
+                if over:
+                    head.append(Finding("finding", f"the errors' tails are lighter than the law's: {_fractions(over)}, "
+                                                   f"with σ matching the true RMS"))
         out = head[:1]
         if k_ok < K:
             out.append(Finding("warning", f"{K - k_ok} of {K} cases did not converge — {_reasons(fails)}; the "
