@@ -406,7 +406,7 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         # Error-free data: the residuals vanish, σ with them, and the
         # corrections become rounding noise that no σ-relative rule catches.
         rule_round = bool(np.all(np.abs(dx) <= 1e-12 * np.abs(x + dx))) and p > 0
-        if not system.cheap_covariance and (rule_dx or rule_round):
+        if rule_dx or rule_round:
             # The corrections are negligible against σ: the normal equations at
             # the new values would give the same σ to far below its own
             # precision. Only the residuals are evaluated there.

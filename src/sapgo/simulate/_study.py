@@ -75,12 +75,15 @@ _blas_depth = 0
 _blas_saved: list[tuple[Callable[[int], None], int]] = []
 
 
+@functools.lru_cache(maxsize=1)
 def _blas_controls() -> list[tuple[Callable[[], int], Callable[[int], None]]]:
     """(get, set) of the thread count of every BLAS library loaded in this
     process (NumPy's and SciPy's each bundle one). Linux only (the loaded
     libraries are read from /proc/self/maps); elsewhere none are found and a
     process keeps its BLAS threads — results are then bit-identical between
-    executors only where the pool's one-thread environment applies."""
+    executors only where the pool's one-thread environment applies. Read
+    once per process (NumPy's and SciPy's libraries are loaded on import of
+    this module); reading the map costs 5 ms, a sixth of a case."""
     try:
         with open("/proc/self/maps", encoding="utf-8", errors="replace") as f:
             fields = (line.split(None, 5) for line in f)
