@@ -234,7 +234,8 @@ def test_sigma0_count_and_stopping_rule_reported(normal):
     assert s0["cases"] == 30 and s0["outside"] == s0["above"] + s0["below"] and s0["confidence"] == 0.95
     assert summary["stopping"] == {"stop": "corrections", "max_iterations": 30, "correction_tol": 1e-3,
                                    "sigma0_rtol": 0.01}
-    assert summary["headline"] == summary["verdict"][0] == summary["findings"][0]["text"]
+    assert summary["headline"] == summary["verdict"]["words"] == summary["findings"][0]["text"]
+    assert [r["text"] for r in summary["verdict"]["reasons"]] == [f["text"] for f in summary["findings"]]
     text = rep.study_text_report(summary)
     assert f"σ0 test: m0/σ0 outside its 95 % χ² interval in {s0['outside']} of 30 converged cases" in text
     assert "stopping rule corrections: every correction below 0.001·σ, at most 30 iterations" in text

@@ -50,8 +50,11 @@ def study_summary(result: StudyResult) -> dict[str, Any]:
     """Everything the report shows, as plain data (metres; JSON-ready).
 
     Besides the statistics: ``headline`` (the verdict's first rung that
-    fails), ``findings`` (``{"level", "text"}``, the headline first; their
-    texts are ``verdict``), ``failures`` (``{"status", "message", "cases"}``
+    fails), ``findings`` (``{"level", "text"}``, the headline first),
+    ``verdict`` (as every command's: ``level`` — "not reliable" when the
+    headline is a warning, "caution" when a later finding is, else
+    "reliable" — ``reliable``, ``words`` (the headline), ``reasons``),
+    ``failures`` (``{"status", "message", "cases"}``
     per distinct reason a case did not converge), ``impossible`` (every
     case failed), ``sigma0_test`` (how many converged cases have m0/σ0
     outside its 95 % χ² interval), ``overstatement`` (expected RMS / true RMS
@@ -115,7 +118,14 @@ def study_summary(result: StudyResult) -> dict[str, Any]:
                        "mean": float(np.mean(iterations))},
         "headline": findings[0].text,
         "findings": [{"level": f.level, "text": f.text} for f in findings],
-        "verdict": [f.text for f in findings],
+        # The shape of every other command's verdict: the worst level, the
+        # headline, and each finding as a reason.
+        "verdict": {"level": ("not reliable" if findings[0].level == "warning" else
+                              "caution" if any(f.level == "warning" for f in findings) else "reliable"),
+                    "reliable": all(f.level == "finding" for f in findings),
+                    "words": findings[0].text,
+                    "reasons": [{"level": f.level, "passed": f.level == "finding", "text": f.text}
+                                for f in findings]},
         "sigma0_test": {"cases": s0.cases, "outside": s0.outside, "above": s0.above, "below": s0.below,
                         "median_ratio": s0.median_ratio, "confidence": s0.confidence, "p_value": s0.p_value,
                         "gross": s0.gross, "significant": s0.significant},
