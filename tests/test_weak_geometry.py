@@ -273,5 +273,7 @@ def test_odd_input_never_raises(hinged):
                           block_covariances=lambda s, scale="a posteriori": np.full((2, 2, 2), np.nan),
                           condition=float("nan"), n_unknowns=0, labels=[])
     assert weak_geometry(nan, stations="empty", points=["points", "empty"]) == []
+    # A result the check cannot read: said so, never "no weak direction".
     broken = SimpleNamespace(problem=p, values=None, condition=1e20, n_unknowns=0, labels=[])
-    assert weak_geometry(broken, stations=None, points="points") == []
+    w = weak_geometry(broken, stations=None, points="points")
+    assert len(w) == 1 and w[0].startswith("weak geometry not judged: the check failed (AttributeError")

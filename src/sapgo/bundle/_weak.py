@@ -341,13 +341,15 @@ def weak_geometry(result: LeastSquaresResult, *, stations: str | None, points: s
         is that of the unit combination of all position coordinates [m].
 
     Never raises on odd input (NaN σ, fixed or empty sets): what cannot be
-    judged is left out, and an unexpected failure gives an empty list.
+    judged is left out; an unexpected failure of the check itself is one
+    sentence saying so (so that the verdict's geometry rung does not pass).
     """
     try:
         return _weak_geometry(result, stations, points, places, ratio, max_unknowns, condition_limit, scale,
                               max_directions)
-    except Exception:  # noqa: BLE001 — a diagnosis must not break the report it is part of
-        return []
+    except Exception as exc:  # noqa: BLE001 — a diagnosis must not break the report it is part of
+        # Not "no weak direction": what was not judged cannot pass the rung.
+        return [f"weak geometry not judged: the check failed ({type(exc).__name__}: {exc})"]
 
 
 def _weak_geometry(result: LeastSquaresResult, stations: str | None, points: str | Sequence[str],
