@@ -444,8 +444,8 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
                    and abs(history[-1].sigma0 - history[-2].sigma0) < sigma0_rtol * s0)
         if rule_s0 or rule_dx or rule_round:
             status = "converged"
-            message = (f"σ0 changed by less than {sigma0_rtol:g}·σ0 in iteration {it} (the seeds' rule, "
-                       f"wong1974)" if rule_s0 else
+            message = (f"σ0 changed by less than {sigma0_rtol:g}·σ0 in iteration {it} — the seeds' rule, "
+                       f"wong1974" if rule_s0 else
                        f"all corrections below {correction_tol:g}·σ in iteration {it}" if rule_dx else
                        f"corrections at rounding level (below 1e-12 of the values) in iteration {it}")
             break
