@@ -263,3 +263,23 @@ def test_hinged_block_fails_the_geometry_rung():
     sound = FlightConfiguration(0.153, 0.23, 1500.0, 5, strips=5, side_overlap=0.3, grid=5)
     r = adjust(generate(sound, ObservationErrors(control="corners"), 1, truth=true_block(sound)).block)
     assert r.geometry == [] and {x.rung: x.passed for x in r.verdict().reasons}["geometry"]
+
+
+@pytest.mark.parametrize("status, words", [("max_iterations", "stopped at the iteration cap"),
+                                           ("diverging", "diverging"), ("oscillating", "oscillating"),
+                                           ("stalled", "stalled (no correction lowers the cost)")])
+def test_every_unconverged_status_is_not_reliable(status, words):
+    import dataclasses
+    res = dataclasses.replace(solve(_line_fit()[0]), status=status, message="the engine's reason")
+    v = verdict(res)
+    assert v.level == "not reliable" and v.words.startswith(f"σ NOT reliable: not converged ({words})")
+    assert "the engine's reason" in v.words and not v.reliable
+
+
+def test_seeds_rule_without_redundancy_falls_back_on_the_corrections():
+    """m0 does not exist with zero redundancy: the σ0 rule cannot fire, the
+    correction rule stops the iteration instead, and says so."""
+    prob, _ = _line_fit(n=2)
+    res = solve(prob, stop="wong1974")
+    assert res.redundancy == 0 and res.converged and "all corrections below" in res.message
+    assert verdict(res).level == "caution"
