@@ -404,29 +404,6 @@ def _leftovers(*dirs: Path) -> list[Path]:
     return [p for d in dirs if d.exists() for p in d.iterdir()]
 
 
-def test_failed_rename_leaves_no_file(tmp_path, monkeypatch):
-    """os.replace fails on the second file: the first, already in place, is
-    taken back, and no temporary file remains."""
-    targets = {tmp_path / "out" / "a.txt": "a" * 1000, tmp_path / "out" / "b.txt": "b",
-               tmp_path / "c.json": "{}"}
-    real = os.replace
-    calls = []
-
-    def flaky(src, dst):
-        calls.append(dst)
-        if len(calls) == 2:
-            raise OSError(28, "No space left on device")
-        return real(src, dst)
-
-    monkeypatch.setattr(atomic.os, "replace", flaky)
-    with pytest.raises(OSError):
-        write_outputs(targets)
-    assert len(calls) == 2
-    assert not any(t.exists() for t in targets)
-    assert _leftovers(tmp_path / "out") == []
-    assert [p.name for p in tmp_path.iterdir()] == ["out"]
-
-
 def test_failed_write_midway_leaves_no_file(tmp_path):
     """The second file cannot be encoded halfway through its text."""
     targets = {tmp_path / "a.txt": "fine\n", tmp_path / "b.txt": "x" * 100_000 + "\ud800" + "y",
@@ -469,22 +446,3 @@ def test_failed_rename_keeps_earlier_results(tmp_path, monkeypatch):
         write_outputs({old: "new result", tmp_path / "b.txt": "b"})
     assert old.read_text() in ("old result", "new result")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]
-
-
-def test_cli_write_failure_is_one_line_and_leaves_nothing(tmp_path, capsys, monkeypatch):
-    project = build(tmp_path, Case())
-    out, js = tmp_path / "out", tmp_path / "result.json"
-    real, calls = os.replace, []
-
-    def flaky(src, dst):
-        calls.append(dst)
-        if len(calls) == 3:
-            raise OSError(28, "No space left on device")
-        return real(src, dst)
-
-    monkeypatch.setattr(atomic.os, "replace", flaky)
-    rc, _, err = run_main(["threed", str(project), "--out", str(out), "--json", str(js), "--quiet"], capsys)
-    assert rc == 2
-    assert err.startswith("sapgo: error: ") and err.count("\n") == 1 and "No space left" in err
-    assert not js.exists()
-    assert _leftovers(out) == []

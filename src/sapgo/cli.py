@@ -19,19 +19,26 @@ Every command has a Python twin:
 ==========================  ===================================================
 
 Errors in the input print one line naming file, line and field, and exit
-with status 2; no output file is written.
+with status 2; no output file is written. SIGINT and SIGTERM end a command
+with status 130 or 143, leaving the previous complete output set or the new
+one (:mod:`sapgo.io.atomic`). Heavy modules (NumPy, SciPy) are imported only
+once a command runs, so that ``sapgo --help`` is fast and an interruption
+while they load is reported like any other.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
+import signal
 import sys
+import threading
 from typing import Sequence
-
-import numpy as np
 
 from . import __version__
 from .errors import InputError, SapgoError
+from .io.options import finite_float, positive_float, positive_int, seed
 from .io.stopping import add_stopping_arguments, stopping_overrides
 
 
@@ -56,15 +63,13 @@ def _cmd_threed(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from .io.report import to_json
     from .io.threed_sim_report import simulation_csv, simulation_summary, simulation_text_report
     from .io.threed_simulation_project import load_threed_simulation, run_threed_simulation
 
     setup = load_threed_simulation(args.project)
-    if args.cases is not None and args.cases < 1:
-        raise SapgoError(f"--cases must be at least 1, got {args.cases}")
-    if args.scale is not None and not args.scale > 0:
-        raise SapgoError(f"--scale must be > 0, got {args.scale}")
     sim = run_threed_simulation(
         setup, cases=args.cases, seed=args.seed,
         scale=None if args.scale is None else args.scale * setup.model_factor / setup.ground_factor,
@@ -125,10 +130,6 @@ def _cmd_study(args: argparse.Namespace) -> int:
     from .io import simulation_report as rep
     from .simulate import apollo15_study, cantilever_study, control_effectiveness, run_study
 
-    if args.cases is not None and args.cases < 1:
-        raise SapgoError(f"--cases must be at least 1, got {args.cases}")
-    if args.workers is not None and args.workers < 1:
-        raise SapgoError(f"--workers must be at least 1, got {args.workers}")
     scale = "a priori" if args.a_priori else None
     plots = not args.no_plots
     if plots:
@@ -177,8 +178,16 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return 2 if rc == 0 and result.impossible else rc
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors as one line (the message and where to
+    find the usage), as every other error of sapgo."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"sapgo: error: {self.prog}: {_one_line(message)} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sapgo", description="Adjustment of photogrammetric and geodetic "
+    p = _Parser(prog="sapgo", description="Adjustment of photogrammetric and geodetic "
                                 "observations with honest accuracy analysis.")
     p.add_argument("--version", action="version", version=f"sapgo {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
@@ -198,11 +207,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "against true errors")
     s.add_argument("project", help="simulation set-up ([simulation] manifest), or a THREED project whose "
                    "control points' ground coordinates are taken as the truth")
-    s.add_argument("--cases", type=int, help="independent cases (default: the set-up's, or 100)")
-    s.add_argument("--seed", type=int, help="random seed; case c uses default_rng([seed, c]) (default: the set-up's, or 0)")
-    s.add_argument("--scale", type=float, help="true model scale, model units per ground unit "
+    s.add_argument("--cases", type=positive_int, help="independent cases (default: the set-up's, or 100)")
+    s.add_argument("--seed", type=seed, help="random seed; case c uses default_rng([seed, c]) (default: the set-up's, or 0)")
+    s.add_argument("--scale", type=positive_float, help="true model scale, model units per ground unit "
                    "(default: the set-up's, or that of the project's data)")
-    s.add_argument("--rotation", type=float, nargs=3, metavar=("OMEGA", "PHI", "KAPPA"),
+    s.add_argument("--rotation", type=finite_float, nargs=3, metavar=("OMEGA", "PHI", "KAPPA"),
                    help="true rotation in degrees (default: the set-up's, or 0 0 0)")
     s.add_argument("--out", metavar="DIR", help="write simulation_report.txt and simulation_cases.csv into DIR")
     s.add_argument("--json", metavar="PATH", help="write the summary as JSON")
@@ -240,7 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "combination at σ_V 0.1/0.5/1.0 m/s, Figs 9–11), or a study manifest (TOML)")
     m.add_argument("--controls", default="all", choices=["tracking", "tracking+altimeter", "tracking+attitude", "all"],
                    help="apollo15: the controls (default all: tracking, altimeter and attitude)")
-    m.add_argument("--sigma-v", type=float, default=0.5, help="apollo15: velocity σ of the tracking [m/s] "
+    m.add_argument("--sigma-v", type=positive_float, default=0.5, help="apollo15: velocity σ of the tracking [m/s] "
                    "(default 0.5)")
     m.add_argument("--correlation", default="independent", choices=["independent", "random-walk", "velocity"],
                    help="apollo15: tracking model — the seeds' independent σ per station (Table 1), or correlated")
@@ -249,9 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(what a simplified weighting costs)")
     m.add_argument("--second", default="position", choices=["position", "orientation"],
                    help="cantilever: what of photo 2 is held (default position, as Wong 1975)")
-    m.add_argument("--cases", type=int, help="independent cases (default 200; controls: 5)")
-    m.add_argument("--seed", type=int, help="case c draws from default_rng([seed, c]) (default 0)")
-    m.add_argument("--workers", type=int, help="local worker processes (default: the CPUs; 1: serial)")
+    m.add_argument("--cases", type=positive_int, help="independent cases (default 200; controls: 5)")
+    m.add_argument("--seed", type=seed, help="case c draws from default_rng([seed, c]) (default 0)")
+    m.add_argument("--workers", type=positive_int, help="local worker processes (default: the CPUs; 1: serial)")
     m.add_argument("--scheduler", metavar="ADDRESS", help="run the cases on a Dask distributed cluster "
                    "(tcp://host:8786); needs sapgo[dask]")
     m.add_argument("--a-priori", action="store_true", help="σ from the stated σ alone instead of scaled by "
@@ -282,26 +291,90 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]")
+
+
+def _one_line(text: str) -> str:
+    """A message as one printable line: line breaks and other control
+    characters (from quoted CSV cells, binary input) are shown escaped."""
+    return _CONTROL.sub(lambda m: {"\n": "\\n", "\r": "\\r", "\t": "\\t"}.get(m[0], f"\\x{ord(m[0]):02x}"),
+                        text)
+
+
+def _primary_input(args: argparse.Namespace) -> str | None:
+    """The file a command was asked to process (for errors that arise after
+    reading it, from the adjustment itself)."""
+    for name in ("project", "file", "points", "block", "experiment"):
+        v = getattr(args, name, None)
+        if isinstance(v, str) and os.path.exists(v):
+            return v
+    return None
+
+
+def _message(exc: SapgoError, args: argparse.Namespace) -> str:
+    """One line naming the input: an error raised by the adjustment (a
+    singular system, non-finite residuals) is prefixed with the file it came
+    from; an error about a command-line option names the option."""
+    text = str(exc)
+    where = _primary_input(args)
+    option = isinstance(exc, InputError) and exc.file is None and str(exc.field or "").startswith("--")
+    if where is not None and not option and not (isinstance(exc, InputError) and exc.file is not None) \
+            and where not in text:
+        text = f"{where}: {text}"
+    return _one_line(text)
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as an exception so that staged output is cleaned up."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run one command; returns the exit status (0 done, 2 bad input or
+    option, 130/143 interrupted by SIGINT/SIGTERM)."""
+    from .io import atomic
+    from .io.files import recording_inputs
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    atomic.reset_committed()
+    args = None
     try:
-        # Degenerate but valid input can make NumPy warn mid-computation; the
-        # engine checks its results for finiteness and reports in words.
-        with np.errstate(all="ignore"):
-            return args.func(args)
-    except SapgoError as exc:
-        print(f"sapgo: error: {exc}", file=sys.stderr)
-        return 2
-    except np.linalg.LinAlgError as exc:
-        # Input that passes every check but is numerically absurd (coordinates
-        # of 1e300, a scale of 1e-300) ends here rather than in a traceback.
-        print(f"sapgo: error: numerical failure ({exc}); check the input for values of absurd size",
-              file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("sapgo: interrupted; no output was written", file=sys.stderr)
-        return 130
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:   # --help, --version, a usage error
+            return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+        import numpy as np
+        with recording_inputs():
+            try:
+                # Degenerate but valid input can make NumPy warn mid-computation; the
+                # engine checks its results for finiteness and reports in words.
+                with np.errstate(all="ignore"):
+                    return args.func(args)
+            except SapgoError as exc:
+                print(f"sapgo: error: {_message(exc, args)}", file=sys.stderr)
+                return 2
+            except np.linalg.LinAlgError as exc:
+                # Input that passes every check but is numerically absurd (coordinates
+                # of 1e300, a scale of 1e-300) ends here rather than in a traceback.
+                where = _primary_input(args)
+                print(f"sapgo: error: {where + ': ' if where else ''}numerical failure ({_one_line(str(exc))}); "
+                      "check the input for values of absurd size", file=sys.stderr)
+                return 2
+    except KeyboardInterrupt as exc:
+        written = atomic.committed()
+        what = ("the output set was written completely before" if written else "no output was written")
+        name = "terminated" if isinstance(exc, _Terminated) else "interrupted"
+        print(f"sapgo: {name}; {what}", file=sys.stderr)
+        return 143 if isinstance(exc, _Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

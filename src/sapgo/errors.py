@@ -84,3 +84,8 @@ class DatumError(RankDeficiencyError):
         super().__init__(message, null_space)
         self.free = free
         self.undetermined = undetermined
+
+
+class NumericalError(SapgoError):
+    """The adjustment produced values, σ or σ0 that are not finite numbers
+    (overflow from input of absurd size); no result is returned."""

@@ -55,6 +55,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
+from .options import positive_float, positive_int, seed
 from .stopping import add_stopping_arguments, stopping_overrides
 from .. import __version__
 from ..errors import InputError, SapgoError
@@ -734,12 +735,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     c.add_argument("project", nargs="?", help="calibration project (TOML naming a CSV table of reseau points)")
     c.add_argument("--simulate", action="store_true", help="simulate the seeds' RBV camera calibration "
                    "(f 126 mm, 16.2° field, 9×9 reseau) instead of adjusting a project")
-    c.add_argument("--angle-sigma", type=float, nargs="+", default=list(WONG1975_ANGLE_SIGMA), metavar="ARCSEC",
+    c.add_argument("--angle-sigma", type=positive_float, nargs="+", default=list(WONG1975_ANGLE_SIGMA), metavar="ARCSEC",
                    help="--simulate: σ of the directional angles, one set-up each (default 2 4 10)")
-    c.add_argument("--reseau-sigma", type=float, default=2.0, metavar="UM",
+    c.add_argument("--reseau-sigma", type=positive_float, default=2.0, metavar="UM",
                    help="--simulate: σ of the reseau coordinates in µm (default 2)")
-    c.add_argument("--cases", type=int, default=500, help="--simulate: independent cases per set-up (default 500)")
-    c.add_argument("--seed", type=int, default=1975, help="--simulate: case c draws from default_rng([seed, c]) "
+    c.add_argument("--cases", type=positive_int, default=500, help="--simulate: independent cases per set-up (default 500)")
+    c.add_argument("--seed", type=seed, default=1975, help="--simulate: case c draws from default_rng([seed, c]) "
                    "(default 1975)")
     c.add_argument("--out", metavar="DIR", help="write report.txt and CSV tables (simulation_report.txt, "
                    "simulation_cases.csv) into DIR")

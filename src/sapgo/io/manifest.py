@@ -11,19 +11,24 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from .files import read_text_input
+from .stopping import MAX_ITERATIONS
 
 
 def read_toml(path: Path, top_keys: set[str]) -> dict:
     """Parse a manifest; unreadable files, bad TOML and unknown top-level keys are InputErrors."""
+    text = read_text_input(path, "project")
     try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"cannot read project: {exc.strerror}", file=str(path)) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text (byte {exc.start})", file=str(path)) from None
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         at = re.search(r"\(at line (\d+), column \d+\)$", str(exc))
         raise InputError(f"not valid TOML: {exc}", file=str(path), line=int(at[1]) if at else None) from None
+    except ValueError as exc:
+        # tomllib converts literals with int() and float(): an integer of more
+        # than 4300 digits exceeds Python's conversion limit.
+        raise InputError(f"not valid TOML: a value cannot be read ({str(exc)[:80]})", file=str(path)) from None
+    except RecursionError:
+        raise InputError("not valid TOML: arrays or tables nested too deeply", file=str(path)) from None
     unknown = set(doc) - top_keys
     if unknown:
         raise InputError(f"unknown key(s) {sorted(unknown)}; expected {sorted(top_keys)}", file=str(path))
@@ -42,13 +47,29 @@ def section(doc: dict, name: str, path: Path, required: bool = True) -> dict:
     return sec
 
 
+def short(value: Any, limit: int = 60) -> str:
+    """``repr`` of a manifest value cut to ``limit`` characters (a list of a
+    million numbers, or an integer of 4000 digits, in an error message)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def number(value: Any, path: Path, where: str, positive: bool = False) -> float:
-    """A finite number (and > 0 if ``positive``), or an InputError naming the key."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise InputError(f"expected a number, got {value!r}", file=str(path), field=where)
-    if positive and not value > 0:
-        raise InputError(f"expected a number > 0, got {value!r}", file=str(path), field=where)
-    return float(value)
+    """A finite number (and > 0 if ``positive``), or an InputError naming the key.
+    An integer too large for a float is not a number here."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"expected a number, got {short(value)}", file=str(path), field=where)
+    try:
+        v = float(value)
+    except OverflowError:
+        v = float("inf")
+    if not np.isfinite(v):
+        raise InputError(f"expected a finite number, got {short(value)}", file=str(path), field=where)
+    if positive and not v > 0:
+        raise InputError(f"expected a number > 0, got {short(value)}", file=str(path), field=where)
+    return v
 
 
 def sigmas(value: Any, k: int, path: Path, where: str) -> list[float] | None:
@@ -58,8 +79,13 @@ def sigmas(value: Any, k: int, path: Path, where: str) -> list[float] | None:
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         value = [value] * k
     if not isinstance(value, list) or len(value) != k:
-        raise InputError(f"expected one σ or a list of {k}, got {value!r}", file=str(path), field=where)
-    return [number(v, path, where, positive=True) for v in value]
+        raise InputError(f"expected one σ or a list of {k}, got {short(value)}", file=str(path), field=where)
+    out = [number(v, path, where, positive=True) for v in value]
+    for v in out:
+        if not (np.isfinite(v * v) and v * v > 0):
+            raise InputError(f"{v:g} is too small or too large for a standard error (its square is not a "
+                             "positive finite number)", file=str(path), field=where)
+    return out
 
 
 def check_keys(sec: dict, allowed: set[str], path: Path, name: str) -> None:
@@ -96,8 +122,8 @@ def adjustment_options(sec: dict, path: Path) -> dict[str, Any]:
         options["scale"] = sec["scale"]
     if "max_iterations" in sec:
         mi = sec["max_iterations"]
-        if not isinstance(mi, int) or isinstance(mi, bool) or mi < 1:
-            raise InputError(f"expected a positive integer, got {mi!r}", file=str(path),
+        if not isinstance(mi, int) or isinstance(mi, bool) or not 1 <= mi <= MAX_ITERATIONS:
+            raise InputError(f"expected an integer from 1 to {MAX_ITERATIONS}, got {short(mi)}", file=str(path),
                              field="adjustment.max_iterations")
         options["max_iterations"] = mi
     for key in ("sigma0_rtol", "correction_tol"):

@@ -51,7 +51,7 @@ def int_range(low: int, high: int | None = None) -> Callable[[str], int]:
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text[:40]!r} is not an integer") from None
         if v < low or (high is not None and v > high):
-            raise argparse.ArgumentTypeError(f"{v} is less than {low}" if high is None
+            raise argparse.ArgumentTypeError(f"must be at least {low}, got {v}" if high is None
                                              else f"{v} is outside [{low}, {high}]")
         return v
     parse.__name__ = "integer"

@@ -12,6 +12,10 @@ import argparse
 from typing import Any
 
 from ..errors import InputError
+from .options import int_range, positive_float
+
+#: No adjustment needs more; a larger cap only postpones 'not converged'.
+MAX_ITERATIONS = 10_000
 
 
 def add_stopping_arguments(p: argparse.ArgumentParser, max_iterations: int | None = None) -> None:
@@ -20,9 +24,9 @@ def add_stopping_arguments(p: argparse.ArgumentParser, max_iterations: int | Non
     g.add_argument("--stop", choices=("corrections", "wong1974"),
                    help="corrections (default): stop when every correction is below TOL·σ; wong1974: the "
                    "seeds' rule, stop when σ0 changed by less than TOL·σ0 (reproduces the papers)")
-    g.add_argument("--tolerance", type=float, metavar="TOL",
+    g.add_argument("--tolerance", type=positive_float, metavar="TOL",
                    help="tolerance of the stopping rule in force (default 0.001 for corrections, 0.01 for wong1974)")
-    g.add_argument("--max-iterations", type=int, metavar="N",
+    g.add_argument("--max-iterations", type=int_range(1, MAX_ITERATIONS), metavar="N",
                    help="iteration cap (default: the project's, else "
                    f"{max_iterations if max_iterations is not None else 50}); reaching it is 'not converged'")
 

@@ -12,6 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import InputError
+from .files import read_input
 
 
 @dataclass
@@ -137,10 +138,7 @@ def read_table(path: str | Path, required: Sequence[str] = ()) -> Table:
         the header.
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read table: {exc.strerror}", file=str(path)) from None
+    data = read_input(path, "table")
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

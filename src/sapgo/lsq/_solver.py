@@ -18,7 +18,7 @@ from typing import Literal
 
 import numpy as np
 
-from ..errors import SapgoError
+from ..errors import NumericalError, SapgoError
 from ._linear import DenseCovariance, SchurCovariance, _short, linear_system
 from ._problem import Problem
 
@@ -303,7 +303,7 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     strict = method == "gauss-newton"
     system = linear_system(problem, labels, rcond, strict)
     if not system.finite:
-        raise SapgoError("the residuals or the Jacobian are not finite at the initial values")
+        raise NumericalError("the residuals or the Jacobian are not finite at the initial values (check the input for values of absurd size)")
     n, p = problem.n_observations(), problem.n_unknowns()
     # Inner (datum) constraints add one condition each.
     redundancy = n - p + problem.n_constraints()
@@ -480,11 +480,31 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
         warnings.append("redundancy is zero: σ0 cannot be estimated; a posteriori σ equal the a priori ones")
     if system.deficient:
         system = linear_system(problem, labels, rcond)  # raises RankDeficiencyError, naming the parameters
+    x_final, cov = problem.get_vector(), system.covariance()
+    _check_finite(labels, x_final, cov.diag(), m0_of(cost), redundancy)
     return LeastSquaresResult(
         problem=problem, status=status, message=message, history=history,
         sigma0_apriori=s0, sigma0=m0_of(cost), redundancy=redundancy, n_observations=n,
-        n_unknowns=p, labels=labels, x=problem.get_vector(), cov=system.covariance(),
+        n_unknowns=p, labels=labels, x=x_final, cov=cov,
         values={k: ps.values.copy() for k, ps in problem.parameter_sets.items()},
         residuals=residuals_final if residuals_final is not None else problem.residuals(),
         condition=system.condition, warnings=warnings, stop=stop, correction_tol=correction_tol,
         sigma0_rtol=sigma0_rtol)
+
+
+def _check_finite(labels: list[str], x: np.ndarray, var: np.ndarray, sigma0: float, redundancy: int) -> None:
+    """Adjusted values, their variances and σ0 must be finite numbers: a value
+    or σ of inf or nan is a numerical failure (values or σ of absurd size in
+    the input, overflow), never a result."""
+    bad = ~np.isfinite(x) | ~np.isfinite(var)
+    what = []
+    if bad.any():
+        idx = np.flatnonzero(bad)
+        names = ", ".join(labels[i] for i in idx[:5]) + (f" and {idx.size - 5} more" if idx.size > 5 else "")
+        what.append(f"{idx.size} adjusted value(s) or σ are not finite ({names})")
+    if redundancy > 0 and not np.isfinite(sigma0):
+        what.append(f"σ0 is {sigma0}")
+    if what:
+        raise NumericalError("numerical failure: " + "; ".join(what) + " — check the input for values or σ "
+                             "of absurd size")
+
