@@ -471,7 +471,7 @@ def test_cli_argument_errors(capsys):
     assert main(["calibrate", str(EXAMPLE / "project.toml"), "--simulate"]) == 2
     assert "not both" in capsys.readouterr().err
     assert main(["calibrate", "--simulate", "--cases", "0"]) == 2
-    assert "--cases must be at least 1" in capsys.readouterr().err
+    assert "--cases: 0 is outside [1, 1000000]" in capsys.readouterr().err
     assert main(["calibrate", "--simulate", "--angle-sigma", "-2"]) == 2
-    assert "--angle-sigma must be positive" in capsys.readouterr().err
+    assert "--angle-sigma: '-2' is outside" in capsys.readouterr().err
 

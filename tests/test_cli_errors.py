@@ -319,7 +319,7 @@ SIMULATE_CASES = {
     "project-duplicate-id": (Case(ground=set_cell("10", "point", "9"), file=G, line=4, field="point"), []),
     "project-bad-sigma": (Case(toml=replace("[15.0, 10.0, 25.0]", "[15.0, 0, 25.0]"), field="ground.sigma"), []),
     # an option, not a file, is at fault: the message names the option
-    "cases-zero": (Case(file="", says=("--cases", "at least 1")), ["--cases", "0"]),
+    "cases-zero": (Case(file="", says=("--cases", "0 is outside [1, 1000000]")), ["--cases", "0"]),
     "scale-negative": (Case(file="", says=("--scale", "> 0")), ["--scale", "-1"]),
 }
 

@@ -38,7 +38,7 @@ from typing import Sequence
 
 from . import __version__
 from .errors import InputError, SapgoError
-from .io.options import finite_float, positive_float, positive_int, seed
+from .io.options import case_count, finite_float, int_range, positive_float, seed
 from .io.stopping import add_stopping_arguments, stopping_overrides
 
 
@@ -207,7 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "against true errors")
     s.add_argument("project", help="simulation set-up ([simulation] manifest), or a THREED project whose "
                    "control points' ground coordinates are taken as the truth")
-    s.add_argument("--cases", type=positive_int, help="independent cases (default: the set-up's, or 100)")
+    s.add_argument("--cases", type=case_count, help="independent cases (default: the set-up's, or 100)")
     s.add_argument("--seed", type=seed, help="random seed; case c uses default_rng([seed, c]) (default: the set-up's, or 0)")
     s.add_argument("--scale", type=positive_float, help="true model scale, model units per ground unit "
                    "(default: the set-up's, or that of the project's data)")
@@ -258,9 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(what a simplified weighting costs)")
     m.add_argument("--second", default="position", choices=["position", "orientation"],
                    help="cantilever: what of photo 2 is held (default position, as Wong 1975)")
-    m.add_argument("--cases", type=positive_int, help="independent cases (default 200; controls: 5)")
+    m.add_argument("--cases", type=case_count, help="independent cases (default 200; controls: 5)")
     m.add_argument("--seed", type=seed, help="case c draws from default_rng([seed, c]) (default 0)")
-    m.add_argument("--workers", type=positive_int, help="local worker processes (default: the CPUs; 1: serial)")
+    m.add_argument("--workers", type=int_range(1, 1024), help="local worker processes (default: the CPUs; 1: serial)")
     m.add_argument("--scheduler", metavar="ADDRESS", help="run the cases on a Dask distributed cluster "
                    "(tcp://host:8786); needs sapgo[dask]")
     m.add_argument("--a-priori", action="store_true", help="σ from the stated σ alone instead of scaled by "

@@ -141,13 +141,7 @@ _COR3 = ("rXY", "rXZ", "rYZ")
 def _table(sec: dict, path: Path, name: str, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> Table:
     if "file" not in sec or not isinstance(sec["file"], str):
         raise InputError('needs file = "TABLE.csv"', file=str(path), field=f"{name}.file")
-    t = read_table(path.parent / sec["file"], required=required)
-    # A misspelt σ or correlation column would otherwise fall back to the
-    # defaults without a word.
-    unknown = [c for c in t.columns if c not in required and c not in optional]
-    if unknown:
-        raise InputError(f"unknown column '{unknown[0]}'; the columns of a {name} table are "
-                         f"{', '.join(required + optional)}", file=str(t.path), line=t.header_line, field=unknown[0])
+    t = read_table(path.parent / sec["file"], required=required, optional=optional, what=f"{name} table")
     return t
 
 

@@ -55,7 +55,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
-from .options import positive_float, positive_int, seed
+from .options import case_count, float_range, seed
 from .stopping import add_stopping_arguments, stopping_overrides
 from .. import __version__
 from ..errors import InputError, SapgoError
@@ -313,11 +313,7 @@ def load_calibration_project(path: str | Path) -> CalibrationProject:
     check_keys(sec, {"file", "sigma", "angle_sigma"}, path, "reseau")
     if "file" not in sec or not isinstance(sec["file"], str):
         raise InputError('needs file = "TABLE.csv"', file=str(path), field="reseau.file")
-    t = read_table(path.parent / sec["file"], required=_REQUIRED)
-    unknown = [c for c in t.columns if c not in _REQUIRED + _OPTIONAL]
-    if unknown:
-        raise InputError(f"unknown column '{unknown[0]}'; the columns of a reseau table are "
-                         f"{', '.join(_REQUIRED + _OPTIONAL)}", file=str(t.path), line=t.header_line, field=unknown[0])
+    t = read_table(path.parent / sec["file"], required=_REQUIRED, optional=_OPTIONAL, what="reseau table")
     ids = t.ids("id")
     fi = length_factor(units["image"])
     fa = None if units["angles"] == "dms" else angle_factor(units["angles"])
@@ -703,12 +699,6 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if args.simulate:
         if args.project is not None:
             raise SapgoError("give either a PROJECT or --simulate, not both")
-        if args.cases < 1:
-            raise SapgoError(f"--cases must be at least 1, got {args.cases}")
-        if not args.angle_sigma or any(not (s > 0 and np.isfinite(s)) for s in args.angle_sigma):
-            raise SapgoError(f"--angle-sigma must be positive numbers, got {args.angle_sigma}")
-        if not (args.reseau_sigma > 0 and np.isfinite(args.reseau_sigma)):
-            raise SapgoError(f"--reseau-sigma must be positive, got {args.reseau_sigma}")
         from ..calibrate import RBV_FIELD_OF_VIEW, RBV_FOCAL_LENGTH, RBV_GRID, simulate_calibration
         sims = [simulate_calibration(angle_sigma=float(arcsec_to_rad(s)), reseau_sigma=args.reseau_sigma * 1e-6,
                                      cases=args.cases, seed=args.seed, **stopping_overrides(args))
@@ -735,11 +725,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     c.add_argument("project", nargs="?", help="calibration project (TOML naming a CSV table of reseau points)")
     c.add_argument("--simulate", action="store_true", help="simulate the seeds' RBV camera calibration "
                    "(f 126 mm, 16.2° field, 9×9 reseau) instead of adjusting a project")
-    c.add_argument("--angle-sigma", type=positive_float, nargs="+", default=list(WONG1975_ANGLE_SIGMA), metavar="ARCSEC",
+    c.add_argument("--angle-sigma", type=float_range(1e-6, 36000, name="arcsec"), nargs="+", default=list(WONG1975_ANGLE_SIGMA), metavar="ARCSEC",
                    help="--simulate: σ of the directional angles, one set-up each (default 2 4 10)")
-    c.add_argument("--reseau-sigma", type=positive_float, default=2.0, metavar="UM",
+    c.add_argument("--reseau-sigma", type=float_range(1e-6, 1e4, name="µm"), default=2.0, metavar="UM",
                    help="--simulate: σ of the reseau coordinates in µm (default 2)")
-    c.add_argument("--cases", type=positive_int, default=500, help="--simulate: independent cases per set-up (default 500)")
+    c.add_argument("--cases", type=case_count, default=500, help="--simulate: independent cases per set-up (default 500)")
     c.add_argument("--seed", type=seed, default=1975, help="--simulate: case c draws from default_rng([seed, c]) "
                    "(default 1975)")
     c.add_argument("--out", metavar="DIR", help="write report.txt and CSV tables (simulation_report.txt, "

@@ -62,3 +62,6 @@ def int_range(low: int, high: int | None = None) -> Callable[[str], int]:
 seed = int_range(0, 2**63 - 1)
 #: Counts such as --cases and --workers.
 positive_int = int_range(1)
+#: Monte Carlo cases: a million would run for days; more is a typo.
+MAX_CASES = 1_000_000
+case_count = int_range(1, MAX_CASES)

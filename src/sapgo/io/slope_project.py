@@ -70,7 +70,7 @@ def read_pairs(path: str | Path) -> SlopePairs:
     InputError
         Missing file or column, empty cells, no rows.
     """
-    t = read_table(path, required=("from", "to"))
+    t = read_table(path, required=("from", "to"), optional=("profile",), what="pairs table")
     if len(t) == 0:
         raise InputError("no pairs: the table has a header but no rows", file=str(t.path), line=t.header_line,
                          field="from")

@@ -125,17 +125,29 @@ class Table:
         return cov
 
 
-def read_table(path: str | Path, required: Sequence[str] = ()) -> Table:
+def read_table(path: str | Path, required: Sequence[str] = (), optional: Sequence[str] | None = None,
+               what: str = "table") -> Table:
     """Read a comma-separated table with a header line.
 
     Lines that are blank or start with ``#`` are skipped. Cells are stripped
-    of surrounding blanks.
+    of surrounding blanks. Column names are case-sensitive (``x`` of an image
+    is not ``X`` of the ground).
+
+    Parameters
+    ----------
+    path : path of the table
+    required : columns the table must have
+    optional : columns it may have besides; if given, any other column is an
+        error (a misspelt σ column would otherwise be ignored without a word),
+        with a hint where it differs from a known one only in case
+    what : the table's name in errors ("ground table", ...)
 
     Raises
     ------
     InputError
-        Missing file, missing required column, or a row with more cells than
-        the header.
+        Missing file, a header with a duplicate or empty column name, a
+        missing required or an unknown column, a row with more cells than the
+        header.
     """
     path = Path(path)
     data = read_input(path, "table")
@@ -159,6 +171,7 @@ def read_table(path: str | Path, required: Sequence[str] = ()) -> Table:
             if header is None:
                 header = cells
                 header_line = line
+                _check_header(header, path, line, required, optional, what)
                 continue
             if len(cells) > len(header):
                 raise InputError(f"{len(cells)} cells but the header has {len(header)}", file=str(path), line=line)
@@ -167,8 +180,30 @@ def read_table(path: str | Path, required: Sequence[str] = ()) -> Table:
             lines.append(line)
     if header is None:
         raise InputError("empty table (no header line)", file=str(path))
+    return Table(path, header, rows, lines, header_line)
+
+
+def _check_header(header: list[str], path: Path, line: int, required: Sequence[str],
+                  optional: Sequence[str] | None, what: str) -> None:
+    seen: dict[str, int] = {}
+    for k, col in enumerate(header, start=1):
+        if col == "":
+            raise InputError(f"column {k} of the header has no name", file=str(path), line=line)
+        if col in seen:
+            raise InputError(f"duplicate column '{col}' (columns {seen[col]} and {k}); each column once",
+                             file=str(path), line=line, field=col)
+        seen[col] = k
+    known = list(required) + list(optional or ())
     for col in required:
         if col not in header:
-            raise InputError(f"missing column '{col}' (columns are: {', '.join(header)})",
-                             file=str(path), line=header_line, field=col)
-    return Table(path, header, rows, lines, header_line)
+            hint = next((h for h in header if h.lower() == col.lower()), None)
+            raise InputError(f"missing column '{col}'" + (f" ('{hint}' differs in case; column names are "
+                             "case-sensitive)" if hint else f" (columns are: {', '.join(header)})"),
+                             file=str(path), line=line, field=col)
+    if optional is not None:
+        for col in header:
+            if col not in known:
+                hint = next((c for c in known if c.lower() == col.lower()), None)
+                raise InputError(f"unknown column '{col}'" + (f"; did you mean '{hint}'? (column names are "
+                                 "case-sensitive)" if hint else "") + f"; the columns of a {what} are "
+                                 f"{', '.join(known)}", file=str(path), line=line, field=col)

@@ -114,7 +114,8 @@ def _read_ground(gsec: dict, path: Path, fg: float) -> tuple[Table, list[str], n
     """The ground table: ids, coordinates [m] and covariances [m²] (None if fixed)."""
     if "file" not in gsec or not isinstance(gsec["file"], str):
         raise InputError("needs file = \"TABLE.csv\"", file=str(path), field="ground.file")
-    gt = read_table(path.parent / gsec["file"], required=("point", "X", "Y", "Z"))
+    gt = read_table(path.parent / gsec["file"], required=("point", "X", "Y", "Z"),
+                    optional=("sX", "sY", "sZ", "rXY", "rXZ", "rYZ"), what="ground table")
     g_ids = gt.ids("point")
     g_xyz = gt.numbers(("X", "Y", "Z")) * fg
     return gt, g_ids, g_xyz, _ground_cov(gsec, path, fg, gt)
@@ -197,7 +198,8 @@ def load_threed_project(path: str | Path) -> ThreedProject:
     _check_keys(gsec, {"file", "sigma", "fixed"}, path, "ground")
     if "file" not in msec or not isinstance(msec["file"], str):
         raise InputError("needs file = \"TABLE.csv\"", file=str(path), field="model.file")
-    mt = read_table(path.parent / msec["file"], required=("point", "x", "y", "z"))
+    mt = read_table(path.parent / msec["file"], required=("point", "x", "y", "z"),
+                    optional=("role", "sx", "sy", "sz", "rxy", "rxz", "ryz"), what="model table")
     gt, g_ids, g_xyz, g_cov = _read_ground(gsec, path, fg)
     m_ids = mt.ids("point")
     g_pos = {i: k for k, i in enumerate(g_ids)}
