@@ -500,7 +500,8 @@ def _threed_points(result, ids: list[str]) -> tuple[np.ndarray, np.ndarray]:
         if pid not in pos_p and pid not in pos_c:
             raise _unknown(result, pid)
     n = len(ids)
-    par = result.parameters
+    # The engine's parameters refer to the model centroid (see threed()).
+    par = result.lsq.values["transformation"][0]
     ctrl = [pid for pid in ids if pid in pos_c]
     slot = {pid: 7 + 3 * j for j, pid in enumerate(ctrl)}
     C_all = result.lsq.covariance_of([("transformation", 0)] + [("ground", pos_c[pid]) for pid in ctrl],

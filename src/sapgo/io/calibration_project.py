@@ -60,7 +60,7 @@ from .stopping import add_stopping_arguments, stopping_overrides
 from .. import __version__
 from ..errors import InputError, SapgoError
 from ..geometry import arcsec_to_rad, format_dms, rad_to_arcsec
-from .manifest import adjustment_options, check_keys, number, read_toml, section, sigmas, unit
+from .manifest import adjustment_options, check_keys, number, read_toml, section, short, sigmas, unit
 from .report import csv_table, to_json, verdict_lines
 from .tables import Table, read_table
 from .units import ANGLE, DeclaredUnits, angle_factor, length_factor
@@ -173,8 +173,8 @@ def _read_units(doc: dict, path: Path) -> dict[str, str]:
     units["angle_sigma"] = sec.get("angle_sigma", "arcsec" if units["angles"] == "dms" else units["angles"])
     for k in ("image", "image_sigma"):
         unit(length_factor, units[k], path, f"units.{k}")
-    if units["angles"] != "dms" and units["angles"] not in ANGLE:
-        raise InputError(f"unknown angle unit {units['angles']!r}; expected dms or one of {sorted(ANGLE)}",
+    if units["angles"] != "dms" and (not isinstance(units["angles"], str) or units["angles"] not in ANGLE):
+        raise InputError(f"unknown angle unit {short(units['angles'])}; expected dms or one of {sorted(ANGLE)}",
                          file=str(path), field="units.angles")
     unit(angle_factor, units["angle_sigma"], path, "units.angle_sigma")
     return {k: units[k] for k in ("image", "image_sigma", "angles", "angle_sigma")}

@@ -69,6 +69,7 @@ from typing import Literal
 import numpy as np
 
 from ..errors import InputError
+from .files import read_input, split_lines
 from ..lsq import Problem
 from ..observations import (
     approximate_orientations,
@@ -255,7 +256,7 @@ class _Reader:
         comments: list[str] = []
         datum_mode: str | None = None
         text_lines: dict[str, list[str]] = {"project": [], "source": []}
-        for lineno, raw in enumerate(text.splitlines(), start=1):
+        for lineno, raw in enumerate(split_lines(text), start=1):
             cut = min([i for i in (raw.find("%"), raw.find("#")) if i >= 0], default=len(raw))
             line, comment = raw[:cut].strip(), raw[cut + 1:]
             if not line:
@@ -497,10 +498,7 @@ def read_krumm(path: str | Path, *, distance_sigma_model: DistanceSigmaModel = "
         Naming file, line and field.
     """
     path = str(path)
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read network file: {exc.strerror}", file=path) from None
+    data = read_input(path, "network file")
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -16,7 +16,7 @@ def length_factor(unit: str, *, where: str = "units") -> float:
     try:
         return LENGTH[unit]
     except (KeyError, TypeError):
-        raise InputError(f"unknown length unit {unit!r}; expected one of {sorted(LENGTH)}", field=where) from None
+        raise InputError(f"unknown length unit {str(unit)[:40]!r}; expected one of {sorted(LENGTH)}", field=where) from None
 
 
 def angle_factor(unit: str, *, where: str = "units") -> float:
@@ -24,7 +24,7 @@ def angle_factor(unit: str, *, where: str = "units") -> float:
     try:
         return ANGLE[unit]
     except (KeyError, TypeError):
-        raise InputError(f"unknown angle unit {unit!r}; expected one of {sorted(ANGLE)}", field=where) from None
+        raise InputError(f"unknown angle unit {str(unit)[:40]!r}; expected one of {sorted(ANGLE)}", field=where) from None
 
 
 class DeclaredUnits:

@@ -299,6 +299,9 @@ def solve(problem: Problem, *, method: Literal["gauss-newton", "levenberg-marqua
     if not (correction_tol > 0 and sigma0_rtol > 0):
         raise ValueError(f"correction_tol and sigma0_rtol must be > 0, got {correction_tol!r}, {sigma0_rtol!r}")
     labels = problem.unknown_labels()
+    if not labels:
+        raise SapgoError("nothing to adjust: every parameter is fixed (no unknowns); free at least one "
+                         "coordinate or parameter")
     x = problem.get_vector()
     strict = method == "gauss-newton"
     system = linear_system(problem, labels, rcond, strict)

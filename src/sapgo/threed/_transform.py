@@ -143,6 +143,13 @@ class ThreedResult:
         σ of those differences: transformed σ and the known coordinates' σ.
     lsq : LeastSquaresResult
         Everything the engine knows (history, validity, full covariance).
+        With a free translation its parameters refer to ``model_centre``:
+        the adjustment runs on model coordinates reduced to their centroid,
+        and its translation is ``T̃ = T + λ⁻¹ Mᵀ c`` (``parameters`` and their
+        covariance are converted back to the user's model origin).
+    model_centre : ndarray, shape (3,)
+        The centroid c of the control points' model coordinates [m] (zeros
+        when the translation is fixed or weighted).
     """
 
     parameters: np.ndarray
@@ -166,6 +173,7 @@ class ThreedResult:
     lsq: LeastSquaresResult
     scale: str = "a posteriori"
     notes: list[str] = field(default_factory=list)
+    model_centre: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     @property
     def sigma0(self) -> float:
@@ -178,6 +186,22 @@ class ThreedResult:
     @property
     def rotation(self) -> np.ndarray:
         return rotation_matrix(*self.parameters[3:6])
+
+
+def _uncentred(par_c: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Parameters for the user's model origin from those for the centroid
+    ``centre``, ``T = T̃ − λ⁻¹ Mᵀ c`` (angles and scale unchanged), and the
+    Jacobian ∂p/∂p̃ (7×7) that carries the covariance over exactly."""
+    G = np.eye(7)
+    par = par_c.copy()
+    if not np.any(centre):
+        return par, G
+    lam = par_c[6]
+    M, dM = rotation_matrix_derivatives(*par_c[3:6])
+    par[:3] = par_c[:3] - M.T @ centre / lam
+    G[:3, 3:6] = -np.einsum("aji,j->ia", dM, centre) / lam
+    G[:3, 6] = M.T @ centre / lam ** 2
+    return par, G
 
 
 def _as_cov(cov: np.ndarray | None, n: int, what: str) -> np.ndarray:
@@ -260,6 +284,14 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
     spec = [specs.get(p, ParameterSpec()) for p in PARAMETERS]
     model_cov = _as_cov(model_cov, n, "model coordinates")
 
+    # With a free translation the adjustment runs on model coordinates
+    # reduced to their centroid c: x − c = λ M (X − T̃), T̃ = T + λ⁻¹ Mᵀ c. A
+    # model origin far from the points (coordinates of 10⁹ mm) otherwise
+    # couples T to the rotation by that lever arm and ruins the conditioning.
+    # A fixed or weighted translation refers to the user's origin: no reduction.
+    centre = model.mean(axis=0) if all(s.mode == "free" for s in spec[:3]) else np.zeros(3)
+    model = model - centre
+
     # Initial values: closed-form similarity, then the held/measured values.
     lam0, M0, T0 = similarity_from_points(ground, model)
     p0 = np.concatenate([T0, angles_from_matrix(M0), [lam0]])
@@ -292,8 +324,11 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
     res = solve(problem, method=method, max_iterations=max_iterations,
                 stop=stop, sigma0_rtol=sigma0_rtol, correction_tol=correction_tol)
 
-    par = res.values["transformation"][0]
-    Cp = res.covariance_of([("transformation", 0)], scale)
+    par_c = res.values["transformation"][0]
+    Cp_c = res.covariance_of([("transformation", 0)], scale)
+    par, G = _uncentred(par_c, centre)
+    Cp = G @ Cp_c @ G.T
+    Cp_apriori = G @ res.covariance_of([("transformation", 0)], "a priori") @ G.T
     factor = res.variance_factor if scale == "a posteriori" else 1.0
     control_std = res.std("ground", scale)
     ground_res = res.residuals.get("ground coordinates", np.zeros((n, 3)))
@@ -304,13 +339,16 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
     k = points.shape[0]
     points_ids = [str(i) for i in (points_ids if points_ids is not None else range(1, k + 1))]
     pcov = _as_cov(points_cov if points_cov is not None else model_cov[0], k, "points") if k else np.zeros((0, 3, 3))
-    Xp, Jp, Jx = inverse_transformation(par, points)
+    Xp, Jp, Jx = inverse_transformation(par_c, points - centre)
+    Cp_points = Cp_c
     # Full propagation: parameter covariance plus model-coordinate covariance,
     # the latter scaled like everything else a posteriori.
-    Cpts = np.einsum("nia,ab,njb->nij", Jp, Cp, Jp) + factor * np.einsum("ia,nab,jb->nij", Jx, pcov, Jx)
+    Cpts = np.einsum("nia,ab,njb->nij", Jp, Cp_points, Jp) + factor * np.einsum("ia,nab,jb->nij", Jx, pcov, Jx)
     # Eq. (4.10) as printed: parameter variances and the stated model
     # variances, no covariances.
-    Ceq = (np.einsum("nia,a,nia->ni", Jp, np.diag(Cp), Jp)
+    # The 1974 program's parameters referred to the user's model origin.
+    _, Jp_user, _ = inverse_transformation(par, points)
+    Ceq = (np.einsum("nia,a,nia->ni", Jp_user, np.diag(Cp), Jp_user)
            + np.einsum("ia,na,ia->ni", Jx, np.diagonal(pcov, axis1=1, axis2=2), Jx))
     check_ground = dict(check_ground or {})
     missing = set(check_ground) - set(points_ids)
@@ -329,10 +367,10 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
                      "check the fixed or weighted angles")
     return ThreedResult(
         parameters=par.copy(), parameters_std=np.sqrt(np.diag(Cp)),
-        parameters_std_apriori=np.sqrt(np.diag(res.covariance_of([("transformation", 0)], "a priori"))),
+        parameters_std_apriori=np.sqrt(np.diag(Cp_apriori)),
         parameter_modes=tuple(s.mode for s in spec), parameters_covariance=Cp,
         control_ids=ids, control_adjusted=res.values["ground"].copy(), control_std=control_std,
         model_residuals=res.residuals["model coordinates"], ground_residuals=ground_res,
         points_ids=points_ids, points_ground=Xp, points_std=np.sqrt(np.diagonal(Cpts, axis1=1, axis2=2)),
         points_covariance=Cpts, points_std_eq410=np.sqrt(Ceq), check_ids=check_ids,
-        check_errors=check_err, check_std=check_std, lsq=res, scale=scale, notes=notes)
+        check_errors=check_err, check_std=check_std, lsq=res, scale=scale, notes=notes, model_centre=centre)
