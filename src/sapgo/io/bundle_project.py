@@ -235,7 +235,7 @@ def _read_adjustment(doc: dict, path: Path, fs: float) -> tuple[float | None, di
     sec = _section(doc, "adjustment", path, required=False)
     _check_keys(sec, {"sigma0", "scale", "max_iterations", "stop", "sigma0_rtol", "correction_tol", "method"}, path,
                 "adjustment")
-    sigma0 = _number(sec["sigma0"], path, "adjustment.sigma0", positive=True) * fs if "sigma0" in sec else None
+    sigma0 = _number(sec["sigma0"], path, "adjustment.sigma0", sigma=True) * fs if "sigma0" in sec else None
     return sigma0, adjustment_options(sec, path)
 
 

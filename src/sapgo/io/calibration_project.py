@@ -184,7 +184,7 @@ def _read_adjustment(doc: dict, path: Path) -> tuple[float, dict[str, Any]]:
     sec = section(doc, "adjustment", path, required=False)
     check_keys(sec, {"sigma0", "scale", "max_iterations", "stop", "sigma0_rtol", "correction_tol", "method"}, path,
                "adjustment")
-    sigma0 = number(sec["sigma0"], path, "adjustment.sigma0", positive=True) if "sigma0" in sec else 1.0
+    sigma0 = number(sec["sigma0"], path, "adjustment.sigma0", sigma=True) if "sigma0" in sec else 1.0
     return sigma0, adjustment_options(sec, path)
 
 

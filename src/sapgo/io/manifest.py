@@ -56,9 +56,11 @@ def short(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-def number(value: Any, path: Path, where: str, positive: bool = False) -> float:
+def number(value: Any, path: Path, where: str, positive: bool = False, sigma: bool = False) -> float:
     """A finite number (and > 0 if ``positive``), or an InputError naming the key.
-    An integer too large for a float is not a number here."""
+    An integer too large for a float is not a number here. ``sigma``: a
+    standard error, whose square (a variance, a weight) must also be a
+    positive finite number."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(f"expected a number, got {short(value)}", file=str(path), field=where)
     try:
@@ -67,8 +69,11 @@ def number(value: Any, path: Path, where: str, positive: bool = False) -> float:
         v = float("inf")
     if not np.isfinite(v):
         raise InputError(f"expected a finite number, got {short(value)}", file=str(path), field=where)
-    if positive and not v > 0:
+    if (positive or sigma) and not v > 0:
         raise InputError(f"expected a number > 0, got {short(value)}", file=str(path), field=where)
+    if sigma and not (np.isfinite(v * v) and v * v > 0):
+        raise InputError(f"{v:g} is too small or too large for a standard error (its square is not a "
+                         "positive finite number)", file=str(path), field=where)
     return v
 
 
@@ -80,12 +85,7 @@ def sigmas(value: Any, k: int, path: Path, where: str) -> list[float] | None:
         value = [value] * k
     if not isinstance(value, list) or len(value) != k:
         raise InputError(f"expected one σ or a list of {k}, got {short(value)}", file=str(path), field=where)
-    out = [number(v, path, where, positive=True) for v in value]
-    for v in out:
-        if not (np.isfinite(v * v) and v * v > 0):
-            raise InputError(f"{v:g} is too small or too large for a standard error (its square is not a "
-                             "positive finite number)", file=str(path), field=where)
-    return out
+    return [number(v, path, where, sigma=True) for v in value]
 
 
 def check_keys(sec: dict, allowed: set[str], path: Path, name: str) -> None:

@@ -141,7 +141,7 @@ def _read_adjustment(doc: dict, path: Path, fm: float) -> tuple[float | None, di
     asec = _section(doc, "adjustment", path, required=False)
     _check_keys(asec, {"sigma0", "scale", "max_iterations", "stop", "sigma0_rtol", "correction_tol", "method"},
                 path, "adjustment")
-    sigma0 = _number(asec["sigma0"], path, "adjustment.sigma0", positive=True) * fm if "sigma0" in asec else None
+    sigma0 = _number(asec["sigma0"], path, "adjustment.sigma0", sigma=True) * fm if "sigma0" in asec else None
     return sigma0, adjustment_options(asec, path)
 
 

@@ -19,7 +19,7 @@ from typing import Literal, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, NumericalError
 from ..geometry import angles_from_matrix, rotation_matrix, rotation_matrix_derivatives
 from ..geometry.similarity import similarity_from_points
 from ..lsq import LeastSquaresResult, ObservationGroup, Problem, Scale, Stop, solve
@@ -350,6 +350,12 @@ def threed(model: np.ndarray, ground: np.ndarray, *, model_cov: np.ndarray,
     _, Jp_user, _ = inverse_transformation(par, points)
     Ceq = (np.einsum("nia,a,nia->ni", Jp_user, np.diag(Cp), Jp_user)
            + np.einsum("ia,na,ia->ni", Jx, np.diagonal(pcov, axis1=1, axis2=2), Jx))
+    bad = ~(np.isfinite(Xp).all(axis=1) & np.isfinite(Cpts).all(axis=(1, 2)))
+    if bad.any():
+        names = ", ".join(points_ids[i] for i in np.flatnonzero(bad)[:5])
+        raise NumericalError(f"numerical failure: the ground coordinates or σ of {int(bad.sum())} transformed "
+                             f"point(s) are not finite ({names}); check their model coordinates for values of "
+                             "absurd size")
     check_ground = dict(check_ground or {})
     missing = set(check_ground) - set(points_ids)
     if missing:
