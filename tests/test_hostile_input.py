@@ -303,3 +303,23 @@ def test_ctrl_c_while_a_heavy_module_loads(tmp_path, capsys, monkeypatch):
     rc, _, err = run(["threed", APOLLO / "model_18-23.toml", "--out", tmp_path / "o"], capsys)
     assert rc == 130 and err == "sapgo: interrupted; no output was written\n"
     assert not (tmp_path / "o").exists()
+
+
+def test_interruption_inside_an_extension_import(tmp_path, capsys, monkeypatch):
+    """SIGTERM while SciPy's compiled modules initialise reaches Python as
+    "ImportError: initialization failed" caused by the interruption."""
+    from sapgo import cli
+
+    class Failing(importlib.abc.MetaPathFinder):
+        def find_spec(self, fullname, path, target=None):
+            if fullname == "sapgo.io.threed_project":
+                try:
+                    raise cli._Terminated
+                except KeyboardInterrupt as exc:
+                    raise ImportError("initialization failed") from exc
+            return None
+
+    monkeypatch.delitem(sys.modules, "sapgo.io.threed_project", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [Failing()] + sys.meta_path)
+    rc, _, err = run(["threed", APOLLO / "model_18-23.toml"], capsys)
+    assert rc == 143 and err == "sapgo: terminated; no output was written\n"

@@ -332,6 +332,17 @@ def _on_sigterm(signum, frame):
     raise _Terminated
 
 
+def _interruption(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt (or SIGTERM) that ``exc`` is or was caused by."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; returns the exit status (0 done, 2 bad input or
     option, 130/143 interrupted by SIGINT/SIGTERM)."""
@@ -366,7 +377,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"sapgo: error: {where + ': ' if where else ''}numerical failure ({_one_line(str(exc))}); "
                       "check the input for values of absurd size", file=sys.stderr)
                 return 2
-    except KeyboardInterrupt as exc:
+    except (KeyboardInterrupt, ImportError) as exc:
+        # An interruption while a C extension initialises (SciPy's, say)
+        # surfaces as "ImportError: initialization failed" caused by it.
+        cause = _interruption(exc)
+        if cause is None:
+            raise
+        exc = cause
         written = atomic.committed()
         what = ("the output set was written completely before" if written else "no output was written")
         name = "terminated" if isinstance(exc, _Terminated) else "interrupted"
