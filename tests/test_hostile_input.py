@@ -323,3 +323,24 @@ def test_interruption_inside_an_extension_import(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(sys, "meta_path", [Failing()] + sys.meta_path)
     rc, _, err = run(["threed", APOLLO / "model_18-23.toml"], capsys)
     assert rc == 143 and err == "sapgo: terminated; no output was written\n"
+
+
+def test_rotation_of_1e308_is_not_an_angle(tmp_path, capsys):
+    proj = copy(APOLLO, tmp_path)
+    toml = proj / "model_18-23.toml"
+    toml.write_text(toml.read_text() + "\n[parameters]\nomega = { fixed = 1e308 }\n")
+    rc, _, err = run(["threed", toml], capsys)
+    one_line_error(rc, err, "model_18-23.toml", "parameters.omega.fixed", "more than two turns")
+
+
+def test_photo_angle_of_1e308_is_not_an_angle(tmp_path, capsys):
+    proj = copy(BLOCK, tmp_path)
+    photos = proj / "photos.csv"
+    rows = list(csv.DictReader(photos.open()))
+    rows[1]["kappa"] = "1e308"
+    with photos.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    rc, _, err = run(["adjust", proj / "project.toml"], capsys)
+    one_line_error(rc, err, "photos.csv:3", "field 'kappa'", "outside")

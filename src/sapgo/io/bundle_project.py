@@ -277,7 +277,10 @@ def _read_photos(doc: dict, path: Path, cams: list[Camera], fg: float, fa: float
     _check_keys(sec, {"file", "fixed"}, path, "photos")
     t = _table(sec, path, "photos", ("photo", "X_c", "Y_c", "Z_c", "omega", "phi", "kappa"), ("camera", "fixed"))
     ids = t.ids("photo")
-    eo = t.numbers(EO_COMPONENTS)
+    # An angle beyond two turns is no attitude but a unit or column mistake
+    # (and one of 1e308 rad has no meaningful sine).
+    turns = 4 * np.pi / fa
+    eo = np.hstack([t.numbers(EO_COMPONENTS[:3]), t.numbers(EO_COMPONENTS[3:], bounds=(-turns, turns))])
     eo[:, :3] *= fg
     eo[:, 3:] *= fa
     fixed_all = sec.get("fixed", [])

@@ -145,6 +145,11 @@ def _read_adjustment(doc: dict, path: Path, fm: float) -> tuple[float | None, di
     return sigma0, adjustment_options(asec, path)
 
 
+def _units_name(doc: dict, key: str) -> str:
+    u = doc.get("units", {})
+    return str(u.get(key, "deg")) if isinstance(u, dict) else "deg"
+
+
 def _read_parameters(doc: dict, path: Path, fm: float, fg: float, fa: float) -> dict[str, ParameterSpec]:
     params = {}
     for name, spec in _section(doc, "parameters", path, required=False).items():
@@ -165,11 +170,16 @@ def _read_parameters(doc: dict, path: Path, fm: float, fg: float, fa: float) -> 
             raise InputError("a weighted parameter needs its measured value: { value = V, sigma = S }",
                              file=str(path), field=where + ".value")
         pos = name == "scale"  # model units per ground unit: a negative or zero scale is no similarity
+        if name in ("omega", "phi", "kappa"):
+            for key in ("fixed", "value"):
+                if key in spec and abs(_number(spec[key], path, f"{where}.{key}") * unit) > 4 * np.pi:
+                    raise InputError(f"{_number(spec[key], path, where)} {_units_name(doc, 'angles')} is more than two "
+                                     "turns: not an angle (check the unit)", file=str(path), field=f"{where}.{key}")
         if "fixed" in spec:
             params[name] = ParameterSpec("fixed", _number(spec["fixed"], path, where + ".fixed", pos) * unit)
         elif "sigma" in spec:
             params[name] = ParameterSpec("weighted", _number(spec.get("value"), path, where + ".value", pos) * unit,
-                                         _number(spec["sigma"], path, where + ".sigma", positive=True) * unit)
+                                         _number(spec["sigma"], path, where + ".sigma", sigma=True) * unit)
         else:
             params[name] = ParameterSpec("free", _number(spec["value"], path, where + ".value", pos) * unit)
     return params
