@@ -336,11 +336,10 @@ def test_rotation_of_1e308_is_not_an_angle(tmp_path, capsys):
 def test_photo_angle_of_1e308_is_not_an_angle(tmp_path, capsys):
     proj = copy(BLOCK, tmp_path)
     photos = proj / "photos.csv"
-    rows = list(csv.DictReader(photos.open()))
-    rows[1]["kappa"] = "1e308"
-    with photos.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    lines = photos.read_text().splitlines()
+    cells = lines[3].split(",")
+    cells[-1] = "1e308"
+    lines[3] = ",".join(cells)
+    photos.write_text("\n".join(lines) + "\n")
     rc, _, err = run(["adjust", proj / "project.toml"], capsys)
-    one_line_error(rc, err, "photos.csv:3", "field 'kappa'", "outside")
+    one_line_error(rc, err, "photos.csv:4", "field 'kappa'", "outside")
