@@ -26,25 +26,38 @@ applied-geodesy/bundle-adjustment:
     id, "name", point A, point B, length, σ, active
 
 Malformed lines raise :class:`sapgo.errors.InputError` naming the file, line
-and field. Everything is in millimetres as written.
+and field. Everything is in millimetres as written. The files are read as
+Latin-1 (:func:`sapgo.io.files.read_text_input`: regular files of bounded size)
+and split into lines at LF, CR LF and CR only (:func:`sapgo.io.files.split_lines`),
+so a byte such as 0x85 is text and line numbers are an editor's.
+
+Observations that cannot enter the adjustment (an image coordinate of an
+image, point or camera that is missing, inactive or not oriented; a point seen
+on fewer than two images; an image with fewer than three usable points; a
+scale bar whose end point is not adjusted) are dropped, and every one is named
+with its reason in :attr:`AiconProblem.dropped`, the text report and the JSON.
 """
 
 from __future__ import annotations
 
 import argparse
 import html
+import math
 import re
 import time
+from collections import Counter, defaultdict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
+from .files import read_input, read_text_input, split_lines
+from .options import float_range, positive_float
 from .report import verdict_lines
 from .stopping import add_stopping_arguments, stopping_overrides
 from ..bundle import weak_geometry
-from ..errors import InputError
+from ..errors import InputError, SapgoError
 from ..lsq import LeastSquaresResult, Problem, solve
 from ..observations.aicon_camera import CAMERA_COMPONENTS, STATION_COMPONENTS, aicon_image_group
 from ..observations.brown_camera import BROWN_COMPONENTS, brown_from_aicon, brown_image_group
@@ -101,6 +114,7 @@ class AiconImageCoordinates:
     extra: np.ndarray                   # (n, 4)
     active: np.ndarray                  # (n,) bool
     lines: np.ndarray                   # (n,) line numbers
+    path: Path | None = None            # the .phc file read
 
 
 @dataclass
@@ -112,6 +126,7 @@ class AiconScaleBar:
     length: float
     sigma: float
     active: bool
+    line: int | None = None             # line in the .scale file
 
 
 @dataclass
@@ -126,31 +141,57 @@ class AiconBlock:
 
 # -- low-level parsing ----------------------------------------------------------------------
 
-def _lines(path: Path) -> list[tuple[int, list[str]]]:
-    try:
-        text = Path(path).read_text(encoding="latin-1")
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
+#: Field separators of the AICON files: ASCII blanks only. (Python's own
+#: whitespace includes 0x85 and 0xa0, which in a Latin-1 file are text.)
+_BLANKS = " \t\x0b\x0c"
+_FIELDS = re.compile(f"[{_BLANKS}]+")
+
+
+def _text_lines(path: Path) -> list[tuple[int, str]]:
+    """(line number, line without surrounding blanks) of every line of an
+    AICON file that is not blank or a ``#`` comment. Read once, as Latin-1
+    (every byte is a character), and split at LF, CR LF and CR only: 0x85 or
+    0x0c inside a line do not end it, so the line numbers are an editor's."""
+    suffix = Path(path).suffix
+    text = read_text_input(path, f"AICON {suffix} file" if suffix else "AICON file", encoding="latin-1")
     out = []
-    for no, line in enumerate(text.splitlines(), start=1):
-        s = line.strip()
+    for no, line in enumerate(split_lines(text), start=1):
+        s = line.strip(_BLANKS)
         if not s or s.startswith("#"):
             continue
-        out.append((no, s.split()))
+        out.append((no, s))
     return out
+
+
+def _lines(path: Path) -> list[tuple[int, list[str]]]:
+    """(line number, blank-separated fields) of :func:`_text_lines`."""
+    return [(no, _FIELDS.split(s)) for no, s in _text_lines(path)]
+
+
+#: A number as AICON writes it. Python's float() and int() take more: blanks
+#: around it (0x85 and 0xa0 among them), "1_000", "infinity".
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+_INTEGER = re.compile(r"[+-]?\d+", re.ASCII)
 
 
 def _num(tok: list[str], i: int, name: str, path: Path, line: int, kind=float):
     if i >= len(tok):
         raise InputError(f"missing value (line has {len(tok)} fields, expected at least {i + 1})",
                          file=str(path), line=line, field=name)
+    text = tok[i]
+    if not (_NUMBER if kind is float else _INTEGER).fullmatch(text):
+        if kind is float and text.lower().lstrip("+-") in ("nan", "inf", "infinity"):
+            raise InputError(f"value is not finite: {text!r}", file=str(path), line=line, field=name)
+        raise InputError(f"expected {'a number' if kind is float else 'an integer'}, got {text!r}",
+                         file=str(path), line=line, field=name)
     try:
-        v = kind(tok[i]) if kind is float else int(tok[i])
-    except ValueError:
-        raise InputError(f"expected {'a number' if kind is float else 'an integer'}, got {tok[i]!r}",
-                         file=str(path), line=line, field=name) from None
-    if kind is float and not np.isfinite(v):
-        raise InputError(f"value is not finite: {tok[i]!r}", file=str(path), line=line, field=name)
+        v = float(text) if kind is float else int(text)
+    except ValueError:                  # an integer of more than 4300 digits
+        raise InputError(f"expected {'a number' if kind is float else 'an integer'} of sensible size, got "
+                         f"{text[:20]!r}... ({len(text)} characters)", file=str(path), line=line,
+                         field=name) from None
+    if kind is float and not math.isfinite(v):
+        raise InputError(f"value is not finite: {text!r}", file=str(path), line=line, field=name)
     return v
 
 
@@ -230,28 +271,45 @@ def read_phc(path: str | Path) -> AiconImageCoordinates:
         lines.append(no)
     return AiconImageCoordinates(img, pt, np.array(xy, float).reshape(-1, 2),
                                  np.array(extra, float).reshape(-1, 4), np.array(act, bool),
-                                 np.array(lines, int))
+                                 np.array(lines, int), path)
+
+
+#: Bounds of a scale bar's σ [mm]: a nanometre to a kilometre. Its square
+#: enters the weights, which must be finite and non-zero beside those of the
+#: image coordinates.
+SCALE_SIGMA_RANGE = (1e-6, 1e6)
 
 
 def read_scale(path: str | Path) -> list[AiconScaleBar]:
-    """Scale bars of a ``.scale`` file (the name is double-quoted)."""
+    """Scale bars of a ``.scale`` file (the name is double-quoted).
+
+    The file is read once (linear time in its lines). The length must be
+    > 0, σ within :data:`SCALE_SIGMA_RANGE` mm, and the two end points
+    distinct."""
     path = Path(path)
     out = []
-    for no, _ in _lines(path):
-        raw = path.read_text(encoding="latin-1").splitlines()[no - 1]
-        m = re.match(r'\s*(\S+)\s+"([^"]*)"\s+(.*)$', raw)
+    for no, raw in _text_lines(path):
+        m = re.match(f'([^{_BLANKS}]+)[{_BLANKS}]+"([^"]*)"[{_BLANKS}]+(.*)$', raw)
         if not m:
             raise InputError('expected: id "name" pointA pointB length sigma active', file=str(path),
                              line=no, field="name")
-        rest = m.group(3).split()
+        rest = _FIELDS.split(m.group(3).strip(_BLANKS))
+        if len(rest) < 2:
+            raise InputError("missing point ids", file=str(path), line=no, field="point A")
         length = _num(rest, 2, "length", path, no)
         sigma = _num(rest, 3, "sigma", path, no)
         active = _num(rest, 4, "active", path, no, int) != 0 if len(rest) > 4 else True
-        if len(rest) < 2:
-            raise InputError("missing point ids", file=str(path), line=no, field="point A")
         if not sigma > 0:
             raise InputError(f"sigma must be positive, got {sigma}", file=str(path), line=no, field="sigma")
-        out.append(AiconScaleBar(m.group(1), m.group(2), rest[0], rest[1], length, sigma, active))
+        lo, hi = SCALE_SIGMA_RANGE
+        if not lo <= sigma <= hi:
+            raise InputError(f"sigma {sigma:g} mm is outside [{lo:g}, {hi:g}] mm", file=str(path), line=no,
+                             field="sigma")
+        if not length > 0:
+            raise InputError(f"length must be positive, got {length:g}", file=str(path), line=no, field="length")
+        if rest[0] == rest[1]:
+            raise InputError(f"both ends are point {rest[0]}", file=str(path), line=no, field="point B")
+        out.append(AiconScaleBar(m.group(1), m.group(2), rest[0], rest[1], length, sigma, active, no))
     return out
 
 
@@ -280,6 +338,35 @@ def read_block(prefix_or_dir: str | Path) -> AiconBlock:
 # -- the problem ------------------------------------------------------------------------------
 
 @dataclass
+class Dropped:
+    """Something of the files that the adjustment does not use although it is
+    active there, and why.
+
+    ``kind`` is ``"image coordinate"`` (``id`` ``"image/point"``),
+    ``"point"``, ``"image"`` or ``"scale bar"`` (``id`` ``"A-B"``); ``file``
+    and ``line`` locate it where it has a line of its own.
+    """
+
+    kind: str
+    id: str
+    reason: str
+    file: str | None = None
+    line: int | None = None
+    image: str | None = None            # of an image coordinate
+    point: str | None = None            # of an image coordinate
+
+    def describe(self) -> str:
+        """``point 17 on image 5 (line 12: no such point in the .obc)``."""
+        name = (f"point {self.point} on image {self.image}" if self.kind == "image coordinate"
+                else f"{self.kind} {self.id}")
+        return f"{name} ({'' if self.line is None else f'line {self.line}: '}{self.reason})"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "id": self.id, "reason": self.reason, "file": self.file, "line": self.line,
+                "image": self.image, "point": self.point}
+
+
+@dataclass
 class AiconProblem:
     problem: Problem
     camera_ids: list[str]
@@ -292,6 +379,105 @@ class AiconProblem:
     model: str = "aicon"
     components: tuple[str, ...] = CAMERA_COMPONENTS
     priors: dict[str, float] = field(default_factory=dict)
+    #: Everything active in the files but not adjusted, with the reason.
+    dropped: list[Dropped] = field(default_factory=list)
+    #: Counts of what the files mark inactive (active = 0): not used, by choice.
+    inactive: dict[str, int] = field(default_factory=dict)
+
+
+#: Bounds of the image coordinates' σ [mm] (``--sigma-image``): a picometre
+#: to a metre on the sensor. Far outside any measurement, and their squares
+#: keep the weights of image coordinates and scale bars finite and non-zero.
+SIGMA_IMAGE_RANGE = (1e-9, 1e3)
+#: Bounds of a camera parameter's prior σ (``--prior``, the parameter's own
+#: units: A1 is of order 1e-4 mm⁻², A3 1e-10 mm⁻⁶): σ² and 1/σ² finite.
+PRIOR_SIGMA_RANGE = (1e-100, 1e100)
+
+
+def _usable_coordinates(block: AiconBlock, phc: str) -> tuple[np.ndarray, list[Dropped], int]:
+    """The image coordinates that can enter the adjustment (a mask), the
+    dropped ones in file order, and how many of those were dropped for a
+    missing or inactive image, camera or point (the rest: undetermined).
+
+    An active image coordinate is dropped if its image is missing from the
+    ``.eor``, inactive or not oriented, its camera missing from the ``.ior``,
+    or its point missing from the ``.obc`` or inactive; then, repeatedly, if
+    its point is on fewer than two of the remaining images (its position is
+    undetermined) or its image has fewer than three of the remaining points
+    (its orientation is). The repetition is a peeling with a work queue:
+    every coordinate is removed at most once, so the cost is linear.
+    """
+    c = block.coordinates
+    keep = c.active.copy()
+    dropped: list[Dropped] = []
+
+    def why(i: str, p: str) -> str | None:
+        im = block.images.get(i)
+        if im is None:
+            return "no such image in the .eor"
+        if not im.active:
+            return "image inactive in the .eor"
+        if im.status == 1:
+            return "image not oriented (status 1 in the .eor)"
+        if im.camera not in block.cameras:
+            return f"its camera {im.camera} is not in the .ior"
+        pt = block.points.get(p)
+        if pt is None:
+            return "no such point in the .obc"
+        if not pt.active:
+            return "point inactive in the .obc"
+        return None
+
+    reason: dict[int, str] = {}
+    for j in np.flatnonzero(keep):
+        r = why(c.image[j], c.point[j])
+        if r is not None:
+            keep[j] = False
+            reason[int(j)] = r
+    n_missing = len(reason)
+
+    # Distinct images per point and points per image, with multiplicities
+    # (a point measured twice on one image is still one ray).
+    on_point: dict[str, list[int]] = defaultdict(list)
+    on_image: dict[str, list[int]] = defaultdict(list)
+    images_of: dict[str, Counter] = defaultdict(Counter)
+    points_of: dict[str, Counter] = defaultdict(Counter)
+    for j in np.flatnonzero(keep):
+        i, p = c.image[j], c.point[j]
+        on_point[p].append(int(j))
+        on_image[i].append(int(j))
+        images_of[p][i] += 1
+        points_of[i][p] += 1
+    queue = deque([("point", p) for p, k in images_of.items() if len(k) < 2]
+                  + [("image", i) for i, k in points_of.items() if len(k) < 3])
+    gone: set[tuple[str, str]] = set()
+    while queue:
+        kind, key = queue.popleft()
+        if (kind, key) in gone:
+            continue
+        gone.add((kind, key))
+        if kind == "point":
+            r = f"point {key} is on fewer than two usable images: its position is undetermined"
+            members, other, counts, limit = on_point[key], "image", points_of, 3
+        else:
+            r = (f"image {key} has fewer than three usable points: its orientation is undetermined")
+            members, other, counts, limit = on_image[key], "point", images_of, 2
+        for j in members:
+            if not keep[j]:
+                continue
+            keep[j] = False
+            reason[j] = r
+            o = c.image[j] if other == "image" else c.point[j]
+            own = c.point[j] if kind == "point" else c.image[j]
+            counts[o][own] -= 1
+            if counts[o][own] == 0:
+                del counts[o][own]
+                if len(counts[o]) < limit and (other, o) not in gone:
+                    queue.append((other, o))
+    for j in sorted(reason):
+        dropped.append(Dropped("image coordinate", f"{c.image[j]}/{c.point[j]}", reason[j], phc,
+                               int(c.lines[j]), c.image[j], c.point[j]))
+    return keep, dropped, n_missing
 
 
 def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Sequence[str] | None = None,
@@ -308,22 +494,40 @@ def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Seque
     camera parameter is fixed, free (named in ``free``; by default those
     AICON adjusted, or their Brown counterparts) or weighted towards its
     starting value with the σ given in ``priors`` (same units as the
-    parameter).
+    parameter, within :data:`PRIOR_SIGMA_RANGE`).
 
     Unknowns: the free and weighted camera parameters (the others, and R0,
     held), the exterior orientation of every active oriented image, and every
     active object point observed by an active image coordinate. Observations:
     the active image coordinates of those (σ = ``sigma_image`` [mm] in x and y,
-    the a priori value of AICON's report; the ``.phc`` columns 5–8 are not
-    σ) and the active scale bars (slope distances, their σ). Datum: inner
-    constraints (translation and rotation, 6 conditions) over all object
-    points; the scale comes from the scale bars.
+    within :data:`SIGMA_IMAGE_RANGE`, the a priori value of AICON's report;
+    the ``.phc`` columns 5–8 are not σ) and the active scale bars (slope
+    distances, their σ). Datum: inner constraints (translation and rotation,
+    6 conditions) over all object points; the scale comes from the scale bars.
+
+    What cannot be used is dropped and named in :attr:`AiconProblem.dropped`
+    (see :func:`_usable_coordinates`; also scale bars whose end point is not
+    adjusted, and active points and images left without image coordinates).
+    :attr:`AiconProblem.skipped` keeps the two counts of earlier versions:
+    inactive image coordinates, and active ones of unknown or inactive
+    points, images or cameras; the key ``"image coordinates of points or
+    images left undetermined"`` is added only where such were dropped.
 
     ``stations``, ``points``, ``cameras`` override the starting values (by id);
     by default those of the files.
+
+    Raises
+    ------
+    InputError
+        An unknown model or camera parameter, a σ out of range, or no usable
+        image coordinate at all (naming the ``.phc`` file and why).
     """
     if model not in CAMERA_MODELS:
         raise InputError(f"unknown camera model {model!r}; choose from {tuple(CAMERA_MODELS)}", field="model")
+    lo, hi = SIGMA_IMAGE_RANGE
+    if not (np.isfinite(sigma_image) and lo <= sigma_image <= hi):
+        raise InputError(f"the σ of image coordinates must be within [{lo:g}, {hi:g}] mm, got {sigma_image!r}",
+                         field="sigma_image")
     components, default_free, held, image_group = CAMERA_MODELS[model]
     priors = dict(priors or {})
     free = tuple(default_free if free is None else free)
@@ -332,20 +536,41 @@ def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Seque
     if bad:
         raise InputError(f"unknown or non-adjustable camera parameter(s) {bad} of the {model} model; "
                          f"choose from {tuple(adjustable)}", field="camera parameters")
-    bad = [f for f, sg in priors.items() if not (np.isfinite(sg) and sg > 0)]
+    plo, phi = PRIOR_SIGMA_RANGE
+    bad = [f for f, sg in priors.items() if not (np.isfinite(sg) and plo <= sg <= phi)]
     if bad:
-        raise InputError(f"the prior σ of {bad} must be positive and finite", field="priors")
+        raise InputError(f"the prior σ of {bad} must be positive and finite, within [{plo:g}, {phi:g}]",
+                         field="priors")
     free = tuple(c for c in components if c in free or c in priors)
     images = {k: v for k, v in block.images.items() if v.active and v.status != 1}
     pts = {k: v for k, v in block.points.items() if v.active}
     c = block.coordinates
-    keep = np.array([a and i in images and p in pts and images[i].camera in block.cameras
-                     for a, i, p in zip(c.active, c.image, c.point)], bool)
+    phc = str(c.path if c.path is not None else block.prefix.with_name(block.prefix.name + ".phc"))
+    keep, dropped, n_missing = _usable_coordinates(block, phc)
     skipped = {"inactive image coordinates": int((~c.active).sum()),
-               "image coordinates of unknown or inactive points/images": int((c.active & ~keep).sum())}
-    used_pts = sorted({p for p, k in zip(c.point, keep) if k}, key=lambda s: (len(s), s))
-    used_img = [i for i in images if any(k and ii == i for ii, k in zip(c.image, keep))]
-    used_cam = [cid for cid in block.cameras if any(images[i].camera == cid for i in used_img)]
+               "image coordinates of unknown or inactive points/images": n_missing}
+    if len(dropped) > n_missing:
+        skipped["image coordinates of points or images left undetermined"] = len(dropped) - n_missing
+    sel = np.flatnonzero(keep)
+    n = sel.size
+    if n == 0:
+        total, active = len(c.image), int(c.active.sum())
+        if total == 0:
+            why = "the file has no image coordinates"
+        elif active == 0:
+            why = f"all {total} image coordinates are inactive (active = 0)"
+        else:
+            first = dropped[0]
+            why = (f"none of the {active} active image coordinates can be used, e.g. "
+                   f"{first.describe()}")
+        raise InputError(f"no usable image coordinates: {why}", file=phc)
+    img = [c.image[j] for j in sel]
+    pnt = [c.point[j] for j in sel]
+    used_pts = sorted(set(pnt), key=lambda s: (len(s), s))
+    seen_img = set(img)
+    used_img = [i for i in images if i in seen_img]
+    seen_cam = {images[i].camera for i in used_img}
+    used_cam = [cid for cid in block.cameras if cid in seen_cam]
     ci = {k: j for j, k in enumerate(used_cam)}
     ii = {k: j for j, k in enumerate(used_img)}
     pi = {k: j for j, k in enumerate(used_pts)}
@@ -369,22 +594,61 @@ def build_problem(block: AiconBlock, *, sigma_image: float = 0.0005, free: Seque
     # reduced), the datum by the S-transformation (sapgo.lsq._datum_schur).
     prob.add_parameters("points", np.array([(points or {}).get(k, pts[k].xyz) for k in used_pts], float),
                         ids=used_pts, components=("X", "Y", "Z"), eliminate=True)
-    sel = np.flatnonzero(keep)
-    n = sel.size
-    img = [c.image[j] for j in sel]
-    pnt = [c.point[j] for j in sel]
     cov = np.broadcast_to(np.eye(2) * sigma_image ** 2, (n, 2, 2)).copy()
     prob.add_observations(image_group(
         [ii[i] for i in img], [pi[p] for p in pnt], [ci[images[i].camera] for i in img], c.xy[sel], cov,
         ids=[f"{i}/{p}" for i, p in zip(img, pnt)]))
-    bars = [b for b in block.scale_bars if b.active and b.a in pi and b.b in pi]
+
+    # A scale bar needs both end points adjusted; otherwise it is dropped, and
+    # said so (a block without its scale is scaled by the inner constraints).
+    scale_file = str(block.prefix.with_name(block.prefix.name + ".scale"))
+    lost: dict[str, str] = {}          # point → why its first image coordinate was dropped
+    for d in dropped:
+        lost.setdefault(d.point, d.reason)
+
+    def point_state(p: str) -> str:
+        if p not in block.points:
+            return f"point {p} is not in the .obc"
+        if not block.points[p].active:
+            return f"point {p} is inactive in the .obc"
+        if p in lost:
+            return f"point {p} is not adjusted: its image coordinates were dropped ({lost[p]})"
+        return f"point {p} is on no image coordinate of the .phc"
+
+    bars = []
+    for b in block.scale_bars:
+        if not b.active:
+            continue
+        missing = [e for e in (b.a, b.b) if e not in pi]
+        if missing:
+            dropped.append(Dropped("scale bar", f"{b.a}-{b.b}", "; ".join(point_state(e) for e in missing),
+                                   scale_file, b.line))
+        else:
+            bars.append(b)
     if bars:
         prob.add_observations(slope_distance_group(
             [pi[b.a] for b in bars], [pi[b.b] for b in bars], [b.length for b in bars],
             np.array([b.sigma for b in bars]), name="scale bars",
             ids=[f"{b.a}-{b.b}" for b in bars]))
     prob.set_inner_constraints("points", translation=True, rotation=True, scale=not bars)
-    return AiconProblem(prob, used_cam, used_img, used_pts, free, n, bars, skipped, model, components, priors)
+
+    # Active points and images that no usable image coordinate reaches: not
+    # in the results, so named here.
+    obc = str(block.prefix.with_name(block.prefix.name + ".obc"))
+    eor = str(block.prefix.with_name(block.prefix.name + ".eor"))
+    dropped += [Dropped("point", k, "active in the .obc but not adjusted: " + (
+                    f"its image coordinates were dropped ({lost[k]})" if k in lost else
+                    "on no image coordinate of the .phc"), obc) for k in pts if k not in pi]
+    dropped += [Dropped("image", k, "active and oriented in the .eor but not adjusted: " + (
+                    f"its camera {im.camera} is not in the .ior" if im.camera not in block.cameras else
+                    "no usable image coordinate"), eor) for k, im in images.items() if k not in ii]
+    inactive = {"image coordinates": int((~c.active).sum()),
+                "points": sum(1 for p in block.points.values() if not p.active),
+                "images": sum(1 for im in block.images.values() if not im.active),
+                "images not oriented": sum(1 for im in block.images.values() if im.active and im.status == 1),
+                "scale bars": sum(1 for b in block.scale_bars if not b.active)}
+    return AiconProblem(prob, used_cam, used_img, used_pts, free, n, bars, skipped, model, components, priors,
+                        dropped, inactive)
 
 
 def perturbed_start(block: AiconBlock, *, position: float = 5.0, angle: float = 2e-3, point: float = 2.0,
@@ -418,19 +682,17 @@ class AiconReport:
 
 
 def _html_text(path: Path) -> list[str]:
+    """The non-blank text lines of an HTML report: UTF-8, else Latin-1 (which
+    decodes any byte), tags removed, entities resolved, split at LF, CR LF
+    and CR only."""
+    raw = read_input(path, "AICON report")
     try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
-    for enc in ("utf-8", "latin-1"):
-        try:
-            text = raw.decode(enc)
-            break
-        except UnicodeDecodeError:
-            continue
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
     text = re.sub(r"<[^>]*>", " ", text)
     text = html.unescape(text)
-    return [ln for ln in (s.rstrip() for s in text.splitlines()) if ln.strip()]
+    return [ln for ln in (s.rstrip() for s in split_lines(text)) if ln.strip()]
 
 
 _FLOAT = r"[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?"
@@ -592,6 +854,7 @@ def aicon_summary(block: AiconBlock, ap: AiconProblem, res: LeastSquaresResult, 
         "n_observations": res.n_observations, "n_unknowns": res.n_unknowns,
         "n_conditions": ap.problem.n_constraints(), "redundancy": res.redundancy,
         "n_image_points": ap.n_image_points, "skipped": ap.skipped,
+        "inactive": ap.inactive, "dropped": [d.as_dict() for d in ap.dropped],
         "sigma0_apriori": res.sigma0_apriori, "sigma0": res.sigma0,
         "rms_vx": float(np.sqrt(np.mean(v[:, 0] ** 2))), "rms_vy": float(np.sqrt(np.mean(v[:, 1] ** 2))),
         "max_abs_v": float(np.abs(v).max()),
@@ -614,6 +877,37 @@ def aicon_summary(block: AiconBlock, ap: AiconProblem, res: LeastSquaresResult, 
     return summary
 
 
+#: Dropped items the text report names per kind; the JSON names all.
+DROPPED_LISTED = 10
+
+
+#: Words of the counts of :attr:`AiconProblem.inactive`, singular and plural.
+_INACTIVE_WORDS = {"image coordinates": ("image coordinate", "image coordinates"), "points": ("point", "points"),
+                   "images": ("image", "images"),
+                   "images not oriented": ("image not oriented (status 1)", "images not oriented (status 1)"),
+                   "scale bars": ("scale bar", "scale bars")}
+
+
+def dropped_lines(s: dict[str, Any]) -> list[str]:
+    """What the files mark inactive (counted), and what is active but could
+    not be used (counted and named, up to :data:`DROPPED_LISTED` per kind,
+    then "and N more"; the JSON's ``dropped`` lists every one)."""
+    out = []
+    inactive = [f"{n} {_INACTIVE_WORDS.get(k, (k, k))[n != 1]}" for k, n in (s.get("inactive") or {}).items() if n]
+    if inactive:
+        out.append("not used, marked inactive in the files: " + ", ".join(inactive))
+    by_kind: dict[str, list[dict[str, Any]]] = {}
+    for d in s.get("dropped") or []:
+        by_kind.setdefault(d["kind"], []).append(d)
+    for kind, items in by_kind.items():
+        shown = [Dropped(**d).describe() for d in items[:DROPPED_LISTED]]
+        more = f", and {len(items) - DROPPED_LISTED} more" if len(items) > DROPPED_LISTED else ""
+        file = items[0]["file"]
+        out.append(f"dropped {len(items)} {kind}{'s' if len(items) != 1 else ''}"
+                   + (f" of {file}" if file else "") + ": " + ", ".join(shown) + more)
+    return out
+
+
 def aicon_text_report(s: dict[str, Any]) -> str:
     out = [f"sapgo aicon — self-calibrating bundle adjustment of {s['block']}", "",
            verdict_lines({"verdict": s["verdict"]}).rstrip("\n"), "",
@@ -623,7 +917,7 @@ def aicon_text_report(s: dict[str, Any]) -> str:
            f"datum conditions {s['n_conditions']}, redundancy {s['redundancy']}",
            f"sigma0 a priori {s['sigma0_apriori']:.6f} mm, a posteriori {s['sigma0']:.6f} mm",
            f"image residuals: rms vx {s['rms_vx']:.6f} mm, rms vy {s['rms_vy']:.6f} mm, max |v| "
-           f"{s['max_abs_v']:.6f} mm",
+           f"{s['max_abs_v']:.6f} mm", *dropped_lines(s),
            "", s["outliers"]["summary"]] + ([s["outliers"]["table"]] if s["outliers"]["table"] else []) + [""]
     for c in s["cameras"]:
         out.append(f"camera {c['id']}, {c.get('model', 'aicon')} model" + (f" (R0 = {c['R0']:g} mm)" if "R0" in c else ""))
@@ -669,22 +963,60 @@ def aicon_csv_tables(s: dict[str, Any]) -> dict[str, str]:
             "cameras.csv": "\n".join(cm) + "\n"}
 
 
+def parse_priors(texts: Sequence[str]) -> dict[str, float]:
+    """``--prior NAME=SIGMA`` options → {name: σ}. SIGMA must be a number
+    within :data:`PRIOR_SIGMA_RANGE` (finite, > 0, its square and inverse
+    square finite: it becomes a weight), and each NAME given once; otherwise
+    an :class:`InputError` naming the option."""
+    lo, hi = PRIOR_SIGMA_RANGE
+    priors: dict[str, float] = {}
+    for text in texts:
+        name, eq, sig = text.partition("=")
+        name = name.strip()
+        try:
+            if not (eq and name):
+                raise ValueError
+            v = float(sig)
+        except ValueError:
+            raise InputError(f"--prior {text!r}: expected NAME=SIGMA, e.g. k1=1e-5", field="--prior") from None
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise InputError(f"--prior {text!r}: SIGMA must be a finite number > 0 within [{lo:g}, {hi:g}]",
+                             field="--prior")
+        if name in priors:
+            raise InputError(f"--prior {text!r}: {name} is given twice", field="--prior")
+        priors[name] = v
+    return priors
+
+
 def cmd_aicon(args: argparse.Namespace) -> int:
     from .atomic import deliver
     from .report import to_json
 
-    priors = {}
-    for text in args.prior or []:
-        name, _, sig = text.partition("=")
-        try:
-            priors[name.strip()] = float(sig)
-        except ValueError:
-            raise InputError(f"--prior {text!r}: expected NAME=SIGMA, e.g. k1=1e-5", field="--prior") from None
+    priors = parse_priors(args.prior or [])
     free = None if args.free is None else [f.strip() for f in args.free.split(",") if f.strip()]
+    # The camera parameters named on the command line, checked here so that
+    # the error names the option (build_problem checks them too).
+    components, _, held, _ = CAMERA_MODELS[args.camera_model]
+    adjustable = tuple(c for c in components if c not in held)
+    for option, names in (("--free", free or []), ("--prior", list(priors))):
+        bad = [f for f in names if f not in adjustable]
+        if bad:
+            raise InputError(f"unknown or non-adjustable camera parameter(s) {', '.join(bad)} of the "
+                             f"{args.camera_model} model; choose from {', '.join(adjustable)}", field=option)
+    stopping = stopping_overrides(args)
     block = read_block(args.block)
-    ap = build_problem(block, sigma_image=args.sigma_image, model=args.camera_model, free=free, priors=priors)
-    res, secs = adjust_block(ap, **stopping_overrides(args))
-    summary = aicon_summary(block, ap, res, secs, test_value=args.test_value)
+    try:
+        ap = build_problem(block, sigma_image=args.sigma_image, model=args.camera_model, free=free,
+                           priors=priors)
+        res, secs = adjust_block(ap, **stopping)
+        summary = aicon_summary(block, ap, res, secs, test_value=args.test_value)
+    except InputError:
+        raise
+    except (SapgoError, np.linalg.LinAlgError) as exc:
+        # The adjustment of the block failed (a singular system, non-finite
+        # residuals): the error names the block it came from.
+        raise InputError(str(exc) if isinstance(exc, SapgoError) else f"numerical failure ({exc}); check the "
+                         "block for values of absurd size", file=f"{block.prefix} (AICON block)") from None
     report = aicon_text_report(summary)
     tables = {"report.txt": report, **aicon_csv_tables(summary)}
     return deliver(report, to_json(summary), tables, out=args.out, json_path=args.json, quiet=args.quiet)
@@ -696,17 +1028,20 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                               "Studio export (.ior .eor .obc .phc .scale)")
     a.add_argument("block", metavar="PREFIX_OR_DIR", help="file prefix (dir/example) or a directory "
                    "holding one .ior")
-    a.add_argument("--sigma-image", type=float, default=0.0005, help="σ of image coordinates [mm] "
-                   "(default 0.0005, AICON's a priori value)")
+    lo, hi = SIGMA_IMAGE_RANGE
+    a.add_argument("--sigma-image", type=float_range(lo, hi, name="σ of image coordinates [mm]"), default=0.0005,
+                   help=f"σ of image coordinates [mm], within [{lo:g}, {hi:g}] (default 0.0005, AICON's a "
+                   "priori value)")
     a.add_argument("--camera-model", choices=tuple(CAMERA_MODELS), default="aicon",
                    help="aicon: the export's parameters (ck xh yh A1 A2 A3 B1 B2 C1 C2, R0 held); brown: "
                    "Brown's c x_p y_p k1 k2 k3 p1 p2, started from the export's camera")
     a.add_argument("--free", metavar="P1,P2,...", help="camera parameters to adjust (default: those AICON "
                    "adjusted: ck,xh,yh,A1,A2,B1,B2; brown: c,x_p,y_p,k1,k2,p1,p2)")
     a.add_argument("--prior", metavar="NAME=SIGMA", action="append",
-                   help="weight a camera parameter towards its starting value with this σ (repeatable)")
-    a.add_argument("--test-value", type=float, help="critical |τ| of the outlier test (default: AICON's "
-                   "convention, α = 0.05 for the block shared among all observations)")
+                   help="weight a camera parameter towards its starting value with this σ (the parameter's "
+                   f"units, within [{PRIOR_SIGMA_RANGE[0]:g}, {PRIOR_SIGMA_RANGE[1]:g}]; repeatable)")
+    a.add_argument("--test-value", type=positive_float, help="critical |τ| of the outlier test, a number > 0 "
+                   "(default: AICON's convention, α = 0.05 for the block shared among all observations)")
     a.add_argument("--out", metavar="DIR", help="write report.txt, stations.csv, points.csv, cameras.csv into DIR")
     a.add_argument("--json", metavar="PATH", help="write the results as JSON")
     a.add_argument("--quiet", action="store_true", help="do not print the report")

@@ -17,16 +17,55 @@ from .tables import read_table
 from .units import length_factor
 
 
+#: Largest coordinate magnitude [m] of a surface point (10⁷ km: beyond any
+#: geodetic or planetary frame). Larger ones are typing errors, and their
+#: squares in the normal equations would overflow.
+MAX_COORDINATE = 1e10
+#: Range of a point's σ [m]: from a picometre to the largest coordinate. Its
+#: square (the weight's inverse) must be a normal, finite double.
+SIGMA_RANGE = (1e-12, 1e10)
+
+
 def load_surface_points(path: str | Path, unit: str = "m", sigma: Sequence[float] | None = None
                         ) -> tuple[list[str], np.ndarray, np.ndarray, str]:
-    """Read ``point, X, Y, Z, sX, sY, sZ [, rXY, rXZ, rYZ]``; returns SI arrays."""
+    """Read ``point, X, Y, Z, sX, sY, sZ [, rXY, rXZ, rYZ]``; returns SI arrays.
+
+    The file is read as an input (:func:`sapgo.io.tables.read_table`: a
+    regular file of bounded size, never a FIFO or a device). Columns other
+    than these are an error (a misspelt σ column would be ignored in favour
+    of ``sigma``). Every coordinate must be finite and within
+    ±:data:`MAX_COORDINATE` m, every σ (of the table or ``sigma``, the
+    default for empty or missing σ columns, in ``unit``) within
+    :data:`SIGMA_RANGE` m, every correlation in [−1, 1] with a positive
+    definite covariance; a violation is an :class:`InputError` naming the
+    line and field.
+    """
     f = length_factor(unit, where="--units")
-    if sigma is not None and not all(math.isfinite(v) and v > 0 for v in sigma):
-        raise InputError(f"expected three σ > 0, got {list(sigma)}", field="--sigma")
-    t = read_table(path, required=("point", "X", "Y", "Z"))
+    lo, hi = SIGMA_RANGE
+    if sigma is not None and not all(math.isfinite(v) and lo <= v * f <= hi for v in sigma):
+        raise InputError(f"expected three σ > 0 within [{lo / f:g}, {hi / f:g}] {unit}, got {list(sigma)}",
+                         field="--sigma")
+    t = read_table(path, required=("point", "X", "Y", "Z"), optional=("sX", "sY", "sZ", "rXY", "rXZ", "rYZ"),
+                   what="surface points table")
     ids = t.ids("point")
-    xyz = t.numbers(("X", "Y", "Z")) * f
-    cov = t.covariances(("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"), list(sigma) if sigma else None, scale=f)
+    raw = t.numbers(("X", "Y", "Z"))
+    big = np.argwhere(np.abs(raw) * f > MAX_COORDINATE)
+    if big.size:
+        i, j = (int(k) for k in big[0])
+        raise t.error(i, "XYZ"[j], f"{raw[i, j]:g} {unit} is beyond ±{MAX_COORDINATE / f:g} {unit}: not a "
+                      "coordinate of a surface point")
+    xyz = raw * f
+    sig_cols = ("sX", "sY", "sZ")
+    present = [c for c in sig_cols if t.has(c)]
+    if present:
+        s = t.numbers(present, default=[sigma[sig_cols.index(c)] for c in present] if sigma else None,
+                      positive=True)
+        bad = np.argwhere(~((s * f >= lo) & (s * f <= hi)))
+        if bad.size:
+            i, j = (int(k) for k in bad[0])
+            raise t.error(i, present[j], f"{s[i, j]:g} {unit} is outside [{lo / f:g}, {hi / f:g}] {unit}: not a "
+                          "meaningful standard error")
+    cov = t.covariances(sig_cols, ("rXY", "rXZ", "rYZ"), list(sigma) if sigma else None, scale=f)
     return ids, xyz, cov, unit
 
 
