@@ -223,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "with covariance")
     f.add_argument("points", help="CSV table: point, X, Y, Z, sX, sY, sZ [, rXY, rXZ, rYZ]")
     f.add_argument("--units", default="m", help="length unit of the table (default m)")
-    f.add_argument("--sigma", type=float, nargs=3, metavar=("SX", "SY", "SZ"),
+    f.add_argument("--sigma", type=positive_float, nargs=3, metavar=("SX", "SY", "SZ"),
                    help="default σ where the table has none")
     f.add_argument("--fix-scale", action="store_true", help="hold the scale at 1")
     f.add_argument("--json", metavar="PATH")
@@ -304,9 +304,9 @@ def _one_line(text: str) -> str:
 def _primary_input(args: argparse.Namespace) -> str | None:
     """The file a command was asked to process (for errors that arise after
     reading it, from the adjustment itself)."""
-    for name in ("project", "file", "points", "block", "experiment"):
+    for name in ("project", "file", "points", "block", "experiment", "prefix"):
         v = getattr(args, name, None)
-        if isinstance(v, str) and os.path.exists(v):
+        if isinstance(v, str) and (os.path.exists(v) or os.path.exists(v + ".ior")):
             return v
     return None
 
