@@ -27,7 +27,16 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from ..errors import SapgoError
-from ..statistics import nan_rms as _rms  # NaN-aware, silent: the study's own RMS
+from ..statistics import nan_rms
+
+
+def _rms(a: np.ndarray) -> np.ndarray:
+    """The study's own RMS (NaN-aware, silent), inf where the squares
+    overflow: such a value is not drawn (matplotlib leaves non-finite
+    points out)."""
+    with np.errstate(over="ignore"):
+        return nan_rms(a)
+
 
 if TYPE_CHECKING:  # pragma: no cover - for the annotations only
     from ..simulate import Case, ControlEffectiveness, StudyResult

@@ -58,7 +58,9 @@ def study_summary(result: StudyResult) -> dict[str, Any]:
     per distinct reason a case did not converge), ``impossible`` (every
     case failed), ``sigma0_test`` (how many converged cases have m0/σ0
     outside its 95 % χ² interval), ``overstatement`` (expected RMS / true RMS
-    of the station positions) and ``stopping`` (the rule the cases ran under).
+    of the station positions), ``stopping`` (the rule the cases ran under)
+    and ``nonfinite_cases`` (converged cases holding inf or NaN, for which
+    nothing is judged; NaN and inf become null in the JSON).
     """
     st, truth = result.study, result.truth
     cfg = st.config
@@ -111,6 +113,8 @@ def study_summary(result: StudyResult) -> dict[str, Any]:
         "stopping": {"stop": st.stop, "max_iterations": st.max_iterations, "correction_tol": st.correction_tol,
                      "sigma0_rtol": st.sigma0_rtol},
         "cases": K, "seed": st.seed, "converged": ok, "impossible": result.impossible, "seconds": result.seconds,
+        # Converged cases with inf/NaN: the verdict judges nothing, the text shows no statistics.
+        "nonfinite_cases": [c for c, _ in result.nonfinite_cases()],
         "scale": st.scale,
         "status_counts": {s: result.status.count(s) for s in sorted(set(result.status))},
         "failures": [{"status": f.status, "message": f.message, "cases": list(f.cases)} for f in result.failures()],
@@ -140,6 +144,12 @@ def study_summary(result: StudyResult) -> dict[str, Any]:
 
 def _finite(v) -> bool:
     return v is not None and bool(np.isfinite(v))
+
+
+def _n(v, spec: str) -> str:
+    """``v`` in ``spec``, or "–" where there is no finite number: no nan or
+    inf is printed as if it were a result."""
+    return format(v, spec) if _finite(v) else "–"
 
 
 def _f(v, fmt: str = ".0f", width: int = 6) -> str:
@@ -231,7 +241,7 @@ def study_text_report(summary: dict[str, Any]) -> str:
     if s0 and s0["cases"]:
         w(f"  σ0 test: m0/σ0 outside its {100 * s0['confidence']:g} % χ² interval in {s0['outside']} of "
           f"{s0['cases']} converged cases ({s0['above']} above, {s0['below']} below; median m0/σ0 "
-          f"{s0['median_ratio']:.3g})\n")
+          f"{_n(s0['median_ratio'], '.3g')})\n")
     w("\n")
     for f in summary["findings"]:
         w(("FINDING: " if f["level"] == "finding" else "WARNING: ") + f["text"] + "\n")
@@ -242,9 +252,12 @@ def study_text_report(summary: dict[str, Any]) -> str:
             w(f"  {len(f['cases'])} {f['status'].replace('_', ' ')}: {f['message']} — {_case_list(f['cases'])}\n")
         if len(summary["failures"]) > most:
             w(f"  … and {len(summary['failures']) - most} other reasons (every case's message: cases.csv)\n")
-    if summary["converged"]:
+    if summary["converged"] and not summary.get("nonfinite_cases"):
         _station_tables(summary, w)
         _statistics(summary, w)
+    elif summary["converged"]:
+        w(f"\nConverged {_case_list(summary['nonfinite_cases'])} hold numbers that are not finite: no expected "
+          "RMS, no coverage, no trend — no statistics.\n")
     else:
         w("\nNo case converged: no expected RMS, no coverage, no trend — no statistics.\n")
     hist = summary.get("iteration_histories", [])
@@ -254,7 +267,7 @@ def study_text_report(summary: dict[str, Any]) -> str:
             if h["status"] == "failed":
                 w(f"  case {h['case']}: failed — {h.get('message', '')}\n")
                 continue
-            steps = "  ".join(f"{i}: {s0:.4g}" + ("" if i == 0 or not _finite(r) else f" ({r:.2g})")
+            steps = "  ".join(f"{i}: {_n(s0, '.4g')}" + ("" if i == 0 or not _finite(r) else f" ({r:.2g})")
                               for i, (s0, r) in enumerate(zip(h["sigma0_um"], h["max_correction_ratio"])))
             w(f"  case {h['case']}: {steps} — {h['status'].replace('_', ' ')}\n")
     w("\n(cases are numbered as drawn: case c from default_rng([seed, c]); ratio = true RMS / expected RMS; "
@@ -315,8 +328,8 @@ def _statistics(summary: dict[str, Any], w) -> None:
         cov = summary[key]
         if cov and cov[0]["count"]:
             w(f"\nCOVERAGE of true errors by σ, {name}: "
-              + "; ".join(f"{c['k']:g}σ {100 * c['observed']:.1f} % (law {100 * c['expected']:.1f} %, 99 % interval "
-                          f"{100 * c['low']:.1f}–{100 * c['high']:.1f})"
+              + "; ".join(f"{c['k']:g}σ {_pct(c['observed'], 0)} % (law {_pct(c['expected'], 0)} %, 99 % interval "
+                          f"{_pct(c['low'], 0)}–{_pct(c['high'], 0)})"
                           + ("" if c["consistent"] else
                              " ✗ too few" if c["high"] < c["expected"] else " ✗ too many")
                           for c in cov) + f" — {cov[0]['count']} errors\n")
@@ -326,13 +339,14 @@ def _statistics(summary: dict[str, Any], w) -> None:
         w("\nTREND along the strip (per case, slope of true error against station number vs. its σ from "
           "the joint covariance; one-sided: only growth beyond σ is accumulation):\n")
         for t in summary["trend"]:
-            w(f"  {t['axis']}: slope RMS {t['slope_rms']:.3g} m/station, predicted {t['predicted_rms']:.3g}; "
-              f"mean z² {t['mean_z2']:.2f} (1 if σ is right), p = {t['p_value']:.2g}"
+            w(f"  {t['axis']}: slope RMS {_n(t['slope_rms'], '.3g')} m/station, predicted "
+              f"{_n(t['predicted_rms'], '.3g')}; mean z² {_n(t['mean_z2'], '.2f')} (1 if σ is right), "
+              f"p = {_n(t['p_value'], '.2g')}"
               f"{'' if t['consistent'] else '  ✗ systematic accumulation σ does not show'}\n")
     nees = [(r["station"], r["nees_mean"], r["nees_p"]) for r in summary["stations"] if "nees_mean" in r]
     if nees:
         w("\nNEES (χ² of each station's position error; mean 3 if σ is right):\n  "
-          + "  ".join(f"{s}: {m:.2f}{'' if p >= 0.01 else '✗'}" for s, m, p in nees) + "\n")
+          + "  ".join(f"{s}: {_n(m, '.2f')}{'' if _finite(p) and p >= 0.01 else '✗'}" for s, m, p in nees) + "\n")
 
 
 def study_csv_tables(result: StudyResult, summary: dict[str, Any]) -> dict[str, str]:
@@ -393,11 +407,11 @@ def effectiveness_text_report(summary: dict[str, Any]) -> str:
     if imp:
         w("\nIMPROVEMENT over tracking alone (mean σ ratio over the photos; > 1 helps)\n")
         for combo, by in imp.items():
-            w(f"  {combo:<22} " + "  ".join(f"σ_V {sv}: " + " ".join(f"{ax} {v:.2f}" for ax, v in r.items())
+            w(f"  {combo:<22} " + "  ".join(f"σ_V {sv}: " + " ".join(f"{ax} {_n(v, '.2f')}" for ax, v in r.items())
                                            for sv, r in by.items()) + "\n")
     w("\nFIRST STEREO MODEL (photos 1–2): RMS of σ over all its pass points [m]\n")
     for sv, by in summary["first_model_pass_points"].items():
-        w(f"  σ_V ±{sv} m/s  " + "   ".join(f"{combo}: " + " ".join(f"{ax} {v:.1f}" for ax, v in r.items())
+        w(f"  σ_V ±{sv} m/s  " + "   ".join(f"{combo}: " + " ".join(f"{ax} {_n(v, '.1f')}" for ax, v in r.items())
                                          for combo, r in by.items()) + "\n")
     return out.getvalue()
 

@@ -17,6 +17,16 @@ from .threed_simulation_project import ThreedSimulationSetup
 _ANGLES = ("omega", "phi", "kappa")
 
 
+def _g(v, spec: str) -> str:
+    """``v`` formatted by ``spec`` ("13.4g"), or "–" in its width where there
+    is no finite number (no converged case; an overflow): a report prints no
+    nan or inf as if it were a result."""
+    width = int("".join(ch for ch in spec.split(".")[0] if ch.isdigit()) or 0)
+    if v is None or not np.isfinite(v):
+        return f"{'–':>{width}}"
+    return format(v, spec)
+
+
 def _converter(project: ThreedSimulationSetup, name: str) -> tuple[float, str]:
     """Factor from SI and unit label for one parameter's errors and σ."""
     if name in _ANGLES:
@@ -48,11 +58,15 @@ def simulation_summary(project: ThreedSimulationSetup, sim: ThreedSimulation) ->
         f, _ = _converter(project, name)
         first[name] = {"sigma": (sim.std[:shown, k] * f).tolist(), "true_error": (sim.true_errors[:shown, k] * f).tolist(),
                        "last_correction": (sim.last_corrections[:shown, k] * f).tolist()}
+    ok = sim.converged
+    s0 = sim.sigma0[ok]
     return {"sapgo_version": __version__, "command": "threed-simulate", "project": str(project.path),
             "title": project.title, "units": dict(project.units), "cases": sim.cases, "seed": sim.seed,
             "control_points": len(project.control_ids), "redundancy": sim.redundancy, "status_counts": statuses,
+            "converged": int(ok.sum()),
             "sigma0_predefined": sim.sigma0_apriori / project.model_factor,
-            "sigma0_mean": float(np.mean(sim.sigma0)) / project.model_factor, "parameters": rows,
+            # Over the converged cases, as every other statistic (None when none converged).
+            "sigma0_mean": float(np.mean(s0)) / project.model_factor if s0.size else None, "parameters": rows,
             "first_cases": first}
 
 
@@ -63,12 +77,18 @@ def simulation_text_report(summary: dict[str, Any]) -> str:
     w(f"{summary['title']}\nproject: {summary['project']}\n")
     w(f"{summary['cases']} independent cases (seed {summary['seed']}), {summary['control_points']} control points; "
       f"iteration status: " + ", ".join(f"{k} {v}" for k, v in summary["status_counts"].items()) + "\n")
-    left = summary["cases"] - summary["status_counts"].get("converged", 0)
-    if left:
+    converged = summary["status_counts"].get("converged", 0)
+    left = summary["cases"] - converged
+    if not converged:
+        w(f"WARNING: no case converged ({', '.join(f'{v} {k}' for k, v in summary['status_counts'].items())}): "
+          "no expected RMS, no true RMS, no coverage — no statistics (every case's numbers are in the cases "
+          "table)\n")
+    elif left:
         w(f"WARNING: {left} case(s) did not converge and are left out of the statistics below "
           "(their numbers are in the cases table)\n")
-    w(f"mean computed σ0 {summary['sigma0_mean']:.4f} (predefined {summary['sigma0_predefined']:.4f}) "
-      f"{summary['units']['model']}\n\n")
+    s0 = summary.get("sigma0_mean")
+    w(f"mean computed σ0 {_g(s0, '.4f').strip()} (predefined {summary['sigma0_predefined']:.4f}) "
+      f"{summary['units']['model']}{' (over the converged cases)' if left and converged else ''}\n\n")
     exp = next((p["coverage"] for p in summary["parameters"].values() if "coverage" in p), None)
     exp_text = "" if exp is None else " / ".join(f"{100 * c['expected']:.1f}" for c in exp)
     w(f"  {'parameter':<8} {'unit':<7} {'expected RMS':>13} {'(a post.)':>11} {'true RMS':>11} {'max |last Δ|':>13}"
@@ -76,9 +96,11 @@ def simulation_text_report(summary: dict[str, Any]) -> str:
     for name, p in summary["parameters"].items():
         cov = p.get("coverage")
         ctext = "fixed" if cov is None else " / ".join(
-            f"{100 * c['observed']:5.1f}{'' if c['consistent'] else '*'}" for c in cov)
-        w(f"  {name:<8} {p['unit']:<7} {p['expected_rms_apriori']:13.4g} {p['expected_rms_aposteriori']:11.4g} "
-          f"{p['true_rms']:11.4g} {p['max_abs_last_correction']:13.3g}   {ctext}\n")
+            f"{_g(100 * c['observed'] if np.isfinite(c['observed']) else None, '5.1f')}"
+            f"{'' if c['consistent'] or not converged else '*'}" for c in cov)
+        w(f"  {name:<8} {p['unit']:<7} {_g(p['expected_rms_apriori'], '13.4g')} "
+          f"{_g(p['expected_rms_aposteriori'], '11.4g')} {_g(p['true_rms'], '11.4g')} "
+          f"{_g(p['max_abs_last_correction'], '13.3g')}   {ctext}\n")
     w("\n  expected RMS: σ predicted from the stated σ (a priori); (a post.): scaled by each case's computed σ0.\n"
       f"  coverage uses the a posteriori σ, as THREED printed it, against Student's t with the redundancy\n"
       f"  ({summary['redundancy']}) as degrees of freedom; * marks a fraction whose 99 % binomial interval\n"
@@ -92,7 +114,7 @@ def simulation_text_report(summary: dict[str, Any]) -> str:
         unit = summary["parameters"][name]["unit"]
         for label, key in (("σ", "sigma"), ("true error", "true_error"), ("last corr.", "last_correction")):
             w(f"  {name if key == 'sigma' else '':<8} {label + ' [' + unit + ']' if key == 'sigma' else label:<15}"
-              + "".join(f"{v:10.3g}" for v in d[key]) + "\n")
+              + "".join(_g(v, "10.3g") for v in d[key]) + "\n")
     return out.getvalue()
 
 

@@ -25,6 +25,13 @@ case (``examples/threed-simulation/wong1975_case2.toml``)::
 
     [ground]
     sigma = [10.0, 10.0, 10.0]     # ground units; or file = "control.csv"
+
+Bounds, so that a set-up runs on a laptop and every σ means something: a grid
+of 2 to 100 points per axis (at most 10 000 control points, about a second a
+case), at most 10⁶ cases, seeds from 0 to 2⁶³ − 1, extent, origin and
+translation at most 10⁹ m, a true scale from 10⁻⁹ to 10⁹, and σ from 10⁻¹²
+to 10³ × the control's extent (the model's times the scale). A value outside
+is an :class:`sapgo.errors.InputError` naming the file and the key.
 """
 
 from __future__ import annotations
@@ -37,10 +44,19 @@ import numpy as np
 from ..errors import InputError
 from ..geometry.similarity import similarity_from_points
 from ..threed import ParameterSpec, ThreedSimulation, simulate
+from ..threed._simulate import MAX_CASES, MAX_COORDINATE, MAX_POINTS, MAX_SEED, SCALE_RANGE
+from .manifest import short
 from .threed_project import (_check_keys, _ground_cov, _number, _read_adjustment, _read_ground,
                              _read_parameters, _read_toml, _read_units, _section, _sigma3,
                              load_threed_project)
 from .units import DeclaredUnits
+
+#: Most control points along each axis of a ``grid`` (100 × 100 = MAX_POINTS).
+MAX_GRID = 100
+#: σ relative to the control's extent L: above 10³·L the control says nothing
+#: about the orientation; below 10⁻¹²·L it is finer than the rounding of the
+#: coordinates (the bounds of ``sapgo simulate`` too).
+SIGMA_RELATIVE = (1e-12, 1e3)
 
 
 @dataclass
@@ -82,14 +98,59 @@ class ThreedSimulationSetup(DeclaredUnits):
 
 def _vector(value, n: int, path: Path, where: str, positive: bool = False) -> np.ndarray:
     if not isinstance(value, list) or len(value) != n:
-        raise InputError(f"expected a list of {n} numbers, got {value!r}", file=str(path), field=where)
+        raise InputError(f"expected a list of {n} numbers, got {short(value)}", file=str(path), field=where)
     return np.array([_number(v, path, where, positive) for v in value])
 
 
-def _integer(value, path: Path, where: str, minimum: int) -> int:
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        raise InputError(f"expected an integer ≥ {minimum}, got {value!r}", file=str(path), field=where)
+def _integer(value, path: Path, where: str, minimum: int, maximum: int) -> int:
+    """A TOML integer in [minimum, maximum]; a huge one is named by its
+    length, never converted to text."""
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise InputError(f"expected an integer, got {short(value)}", file=str(path), field=where)
+    if not minimum <= value <= maximum:
+        raise InputError(f"expected an integer from {minimum} to {maximum}, got {short(value)}", file=str(path),
+                         field=where)
     return value
+
+
+def _check_scale(path: Path, ground: np.ndarray, gcov: np.ndarray | None, mcov: np.ndarray, scale: float,
+                 ground_file: str | None) -> None:
+    """σ of the ground and model coordinates against the control's extent
+    L (the largest side of its bounding box; :data:`SIGMA_RELATIVE`), the
+    model's scaled by λ; the number of points and their coordinates
+    (:data:`MAX_POINTS`, :data:`MAX_COORDINATE`)."""
+    where = "ground.file" if ground_file else "simulation.grid"
+    if len(ground) > MAX_POINTS:
+        raise InputError(f"{len(ground)} control points; at most {MAX_POINTS} (a case of that many takes about "
+                         "a second)", file=ground_file or str(path), field=None if ground_file else where)
+    if np.max(np.abs(ground)) > MAX_COORDINATE:
+        raise InputError(f"ground coordinates reach {np.max(np.abs(ground)):.4g} m; at most {MAX_COORDINATE:g} m",
+                         file=ground_file or str(path), field=None if ground_file else "simulation.origin")
+    sv = np.linalg.svd(ground - ground.mean(axis=0), compute_uv=False)
+    if not sv[0] > 0 or sv[1] < 1e-5 * sv[0]:
+        # The model coordinates, drawn with noise, must stay clear of the
+        # adjustment's own collinearity test (10⁻⁶): a margin of ten.
+        raise InputError("the control points are (nearly) collinear; a 3D transformation needs three points "
+                         "well off one line", file=ground_file or str(path),
+                         field=None if ground_file else "simulation.extent")
+    L = float(np.max(np.ptp(ground, axis=0)))
+    lo, hi = SIGMA_RELATIVE
+    for what, cov, unit_scale, key in (("ground", gcov, 1.0, "ground.sigma"), ("model", mcov, scale, "model.sigma")):
+        if cov is None:
+            continue
+        sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
+        if not np.all(np.isfinite(sd)):
+            raise InputError(f"the {what} σ are not finite", file=str(path), field=key)
+        big, small = float(np.max(sd)), float(np.min(sd))
+        if big > hi * L * unit_scale:
+            raise InputError(f"a {what} σ of {big:.4g} m is more than {hi:g}× the control's extent "
+                             f"({L * unit_scale:.4g} m{' in the model' if what == 'model' else ''}): such "
+                             f"coordinates say nothing about the orientation; at most {hi * L * unit_scale:.4g} m",
+                             file=str(path), field=key)
+        if small < lo * L * unit_scale:
+            raise InputError(f"a {what} σ of {small:.4g} m is less than {lo:g}× the control's extent, finer than "
+                             f"the rounding of its coordinates; at least {lo * L * unit_scale:.4g} m",
+                             file=str(path), field=key)
 
 
 def load_threed_simulation(path: str | Path) -> ThreedSimulationSetup:
@@ -114,19 +175,26 @@ def load_threed_simulation(path: str | Path) -> ThreedSimulationSetup:
     if ("grid" in sim) == ("file" in gsec):
         raise InputError("give the control either as [simulation] grid = [nx, ny] with extent, "
                          "or as [ground] file = \"TABLE.csv\" (one of the two)", file=str(path), field="simulation.grid")
+    ground_file = None
     if "grid" in sim:
-        nx, ny = (_integer(v, path, "simulation.grid", 2) for v in _vector_raw(sim["grid"], path))
+        nx, ny = (_integer(v, path, "simulation.grid", 2, MAX_GRID) for v in _vector_raw(sim["grid"], path))
         if "extent" not in sim:
             raise InputError("a grid needs extent = [width, height] in ground units", file=str(path),
                              field="simulation.extent")
         ex = _vector(sim["extent"], 2, path, "simulation.extent", positive=True) * fg
         origin = _vector(sim.get("origin", [0.0, 0.0, 0.0]), 3, path, "simulation.origin") * fg
+        for key, v in (("simulation.extent", ex), ("simulation.origin", origin)):
+            if not np.all(np.abs(v) <= MAX_COORDINATE):  # inf after the unit too
+                raise InputError(f"at most {MAX_COORDINATE:g} m, got {short([float(x) for x in v])}",
+                                 file=str(path), field=key)
         xs, ys = np.linspace(0.0, ex[0], nx), np.linspace(0.0, ex[1], ny)
-        ground = np.array([[x, y, 0.0] for y in ys for x in xs]) + origin
+        # Row by row from the origin (y outer, x inner), as the example tables.
+        ground = np.column_stack([np.tile(xs, ny), np.repeat(ys, nx), np.zeros(nx * ny)]) + origin
         ids = [str(i + 1) for i in range(len(ground))]
         gcov = _ground_cov(gsec, path, fg, None, len(ground))
     else:
         gt, ids, ground, gcov = _read_ground(gsec, path, fg)
+        ground_file = str(gt.path)
         if len(ids) < 3:
             raise InputError(f"{len(ids)} control point(s); at least three are needed", file=str(gt.path))
     m_sigma = _sigma3(msec.get("sigma"), path, "model.sigma")
@@ -137,23 +205,33 @@ def load_threed_simulation(path: str | Path) -> ThreedSimulationSetup:
         raise InputError("give the true model scale (model units per ground unit)", file=str(path),
                          field="simulation.scale")
     scale = _number(sim["scale"], path, "simulation.scale", positive=True) * fm / fg
+    if not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
+        raise InputError(f"the true scale is {scale:.4g} model metres per ground metre; it must lie between "
+                         f"{SCALE_RANGE[0]:g} and {SCALE_RANGE[1]:g}", file=str(path), field="simulation.scale")
     rotation = _vector(sim.get("rotation", [0.0, 0.0, 0.0]), 3, path, "simulation.rotation") * fa
     translation = (_vector(sim["translation"], 3, path, "simulation.translation") * fg
                    if "translation" in sim else None)
+    if translation is not None and not np.all(np.abs(translation) <= MAX_COORDINATE):
+        raise InputError(f"at most {MAX_COORDINATE:g} m, got {short([float(x) for x in translation])}",
+                         file=str(path), field="simulation.translation")
+    _check_scale(path, ground, gcov, mcov, scale, ground_file)
     sigma0, options = _read_adjustment(doc, path, fm)
     if "scale" in options:
         raise InputError("a simulation reports both scalings of σ; remove scale from [adjustment]",
                          file=str(path), field="adjustment.scale")
+    title = doc.get("title", path.stem)
+    if not isinstance(title, str):
+        raise InputError(f"expected a string, got {short(title)}", file=str(path), field="title")
     return ThreedSimulationSetup(
-        path, str(doc.get("title", path.stem)), units, ids, ground, gcov, mcov, scale, rotation, translation,
-        _integer(sim.get("cases", 100), path, "simulation.cases", 1),
-        _integer(sim.get("seed", 0), path, "simulation.seed", 0),
+        path, title, units, ids, ground, gcov, mcov, scale, rotation, translation,
+        _integer(sim.get("cases", 100), path, "simulation.cases", 1, MAX_CASES),
+        _integer(sim.get("seed", 0), path, "simulation.seed", 0, MAX_SEED),
         _read_parameters(doc, path, fm, fg, fa), sigma0 if sigma0 is not None else m_sigma[0] * fm, options)
 
 
 def _vector_raw(value, path: Path) -> list:
     if not isinstance(value, list) or len(value) != 2:
-        raise InputError(f"expected [nx, ny], got {value!r}", file=str(path), field="simulation.grid")
+        raise InputError(f"expected [nx, ny], got {short(value)}", file=str(path), field="simulation.grid")
     return value
 
 

@@ -99,34 +99,161 @@ STREAMS = ("image", "tracking", "altimeter", "attitude", "control", "approximati
 
 _CAMERA_ID = "C"
 
+# -- bounds ------------------------------------------------------------------
+# A simulated block must fit a laptop: each case is adjusted with 6n
+# orientation and 3m point unknowns and keeps the joint covariance of all n
+# station positions, (3n)² numbers, so the sizes are bounded; and every σ must
+# be a standard error that carries information and whose square (the weight's
+# inverse) is a normal floating-point number.
 
-def _pair(value, what: str) -> tuple[float, float]:
-    a = np.broadcast_to(np.asarray(value, dtype=float), (2,))
+#: Most photos of a block (strips × photos per strip): the joint covariance of
+#: the stations that every case keeps is (3n)² numbers — 2.9 MB at 200 photos —
+#: and a case of 200 photos takes about a second.
+MAX_PHOTOS = 200
+#: Most pass points per photo along each axis (2500 per photo at 50).
+MAX_GRID = 50
+#: Most nodes of the block's ground grid (the pass points; 20 000 points are
+#: 60 000 unknowns, a few seconds per case).
+MAX_POINTS = 20_000
+#: Most image observations, photos × pattern² (each is a row pair of the
+#: normal equations' sums).
+MAX_IMAGE_POINTS = 100_000
+#: Focal length [m]: 1 mm (a phone camera's is 4 mm) to 10 m (a long telescope).
+FOCAL_LENGTH_RANGE = (1e-3, 10.0)
+#: Format side [m]: 1 mm to 2 m (an aerial film frame is 0.23 m).
+FORMAT_RANGE = (1e-3, 2.0)
+#: Flying height [m]: 10 cm (close range) to 10⁸ m (beyond geostationary orbit).
+ALTITUDE_RANGE = (0.1, 1e8)
+#: Body radius [m]: 1 km to 10⁹ m (the Sun's is 7·10⁸ m). Below, no block fits
+#: the sphere as a local strip; above, R + h − R loses the heights to rounding.
+RADIUS_RANGE = (1e3, 1e9)
+#: Overlaps, as fractions: at most 95 % (beyond, no pattern of ≥ 2 points
+#: per axis ties the photos on one grid).
+MAX_OVERLAP = 0.95
+#: A length σ relative to the block's size L (:attr:`FlightConfiguration.size`):
+#: above 10³·L the observation tells nothing about the block; below 10⁻¹²·L it
+#: is finer than the rounding of double-precision coordinates of the block.
+SIGMA_RELATIVE = (1e-12, 1e3)
+#: Largest image-coordinate σ as a fraction of the format side: at 0.1 the 3σ
+#: cloud of a point already spans most of the photo.
+MAX_IMAGE_SIGMA = 0.1
+#: Largest σ of an angle (stellar camera, start perturbation) [rad]: the normal
+#: law of an angle error needs σ well below the half circle it wraps at.
+MAX_ANGLE_SIGMA = 1.0
+#: Largest seed: NumPy's generators take non-negative integers, and the
+#: command line's ``--seed`` stops at 2⁶³ − 1.
+MAX_SEED = 2**63 - 1
+
+
+def _shown(value, limit: int = 60) -> str:
+    """``repr`` of a value for an error message, cut to ``limit`` characters;
+    an integer of thousands of digits is not converted (Python refuses
+    str() of an int beyond 4300 digits)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
+    try:
+        text = repr(value)
+    except ValueError:  # pragma: no cover - a container holding a huge int
+        return f"a {type(value).__name__}"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _floats(value, n: int, what: str, field: str | None = None) -> np.ndarray:
+    """``value`` as n floats (one value is repeated); anything else — a string,
+    a table, an integer beyond the float range — is an InputError (``field``
+    names the attribute, for callers that map it to their own key)."""
+    try:
+        if isinstance(value, (str, bytes)):
+            raise TypeError
+        a = np.broadcast_to(np.asarray(value, dtype=float), (n,))
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"{what}: expected one number{f' or a list of {n}' if n > 1 else ''}, "
+                         f"got {_shown(value)}", field=field) from None
+    return a
+
+
+def _pair(value, what: str, field: str | None = None) -> tuple[float, float]:
+    a = _floats(value, 2, what, field)
     if not np.all(np.isfinite(a)):
-        raise InputError(f"flight configuration: {what} must be finite, got {value!r}")
+        raise InputError(f"flight configuration: {what} must be finite, got {_shown(value)}", field=field)
     return float(a[0]), float(a[1])
 
 
-def _triple(value, what: str, *, nonnegative: bool = False) -> tuple[float, float, float]:
-    try:
-        a = np.broadcast_to(np.asarray(value, dtype=float), (3,))
-    except ValueError:
-        raise InputError(f"{what}: expected one value or three, got {value!r}") from None
+def _triple(value, what: str, *, nonnegative: bool = False, field: str | None = None) -> tuple[float, float, float]:
+    a = _floats(value, 3, what, field)
     if not np.all(np.isfinite(a)) or (nonnegative and np.any(a < 0)):
-        raise InputError(f"{what}: expected finite{' non-negative' if nonnegative else ''} values, got {value!r}")
+        raise InputError(f"{what}: expected finite{' non-negative' if nonnegative else ''} values, "
+                         f"got {_shown(value)}", field=field)
     return float(a[0]), float(a[1]), float(a[2])
 
 
-def _scalar(value, what: str, *, zero: bool = False) -> float:
+def _scalar(value, what: str, *, zero: bool = False, field: str | None = None) -> float:
     """A finite number, positive (or, ``zero``, non-negative)."""
-    v = float(value)
+    v = float(_floats(value, 1, what, field)[0]) if not isinstance(value, bool) else math.nan
     if not (math.isfinite(v) and (v >= 0 if zero else v > 0)):
-        raise InputError(f"{what} must be {'finite and ≥ 0' if zero else 'positive and finite'}, got {value!r}")
+        raise InputError(f"{what} must be {'finite and ≥ 0' if zero else 'positive and finite'}, "
+                         f"got {_shown(value)}", field=field)
     return v
+
+
+def _within(v: float, low: float, high: float, what: str, unit: str = "m", field: str | None = None) -> float:
+    if not low <= v <= high:
+        raise InputError(f"{what} must lie between {low:g} and {high:g} {unit}, got {v:.12g} {unit}", field=field)
+    return v
+
+
+def _count(value, what: str, low: int, high: int, field: str | None = None) -> int:
+    """An integer in [low, high]: bools, non-integral numbers and anything
+    else are InputErrors; the bound is stated."""
+    ok = not isinstance(value, bool) and isinstance(value, (int, np.integer, float, np.floating))
+    if ok and isinstance(value, (float, np.floating)):
+        ok = math.isfinite(value) and float(value).is_integer()
+    if not ok:
+        raise InputError(f"{what} must be an integer, got {_shown(value)}", field=field)
+    v = int(value)
+    if v < low:
+        raise InputError(f"{what} must be at least {low}, got {_shown(v)}", field=field)
+    if v > high:
+        raise InputError(f"{what} must be at most {high}, got {_shown(v)}", field=field)
+    return v
+
+
+def _square_ok(v: float) -> bool:
+    """σ whose square is a positive normal float (a finite, non-zero weight)."""
+    return bool(np.isfinite(v * v) and v * v >= np.finfo(float).tiny)
+
+
+def _sigma(value, name: str) -> float:
+    """A σ of the observation errors: positive, finite, with a square that is
+    a positive normal float (else its weight 1/σ² is infinite or zero)."""
+    v = _scalar(value, f"observation errors: {name}", field=name)
+    if not _square_ok(v):
+        raise InputError(f"observation errors: {name} {v:g} is too small or too large for a standard error "
+                         "(its square is not a positive normal number)", field=name)
+    return v
+
+
+def _in_scale(v: float, scale: float, low: float, high: float, field: str, of: str, *,
+              what: str | None = None) -> None:
+    """``low·scale ≤ v ≤ high·scale``, else an InputError naming ``field`` and the bound."""
+    what = what or f"{field} {v:g} m"
+    if v > high * scale:
+        raise InputError(f"{what} is more than {high:g}× {of}: such an observation says nothing about the "
+                         f"block; at most {high * scale:.4g} m", field=field)
+    if v < low * scale:
+        raise InputError(f"{what} is less than {low:g}× {of}, finer than the rounding of its coordinates; "
+                         f"at least {low * scale:.4g} m", field=field)
+
+
+def _arcsec_text(angle: float) -> str:
+    """An angle [rad] in arc-seconds, for messages."""
+    return f"{math.degrees(angle) * 3600:.6g}″"
 
 
 def _whole(x: float) -> int | None:
     """``x`` as an int when it is one to rounding, else None."""
+    if not math.isfinite(x):
+        return None
     k = round(x)
     return int(k) if k >= 1 and abs(x - k) <= 1e-9 * max(1.0, abs(x)) else None
 
@@ -145,11 +272,11 @@ class FlightConfiguration:
     altitude : float
         Flying height H above the reference surface [m].
     photos_per_strip : int
-        ≥ 1.
+        ≥ 1; with ``strips``, at least 2 and at most :data:`MAX_PHOTOS` photos.
     strips : int, optional
         ≥ 1; strips are flown in the same direction (+X), stacked along +Y.
     forward_overlap, side_overlap : float, optional
-        p and q as fractions, 0 < p < 1 (and 0 < q < 1 for several strips).
+        p and q as fractions, 0 < p ≤ 0.95 (and 0 < q ≤ 0.95 for several strips).
     principal_point : (float, float), optional
         x_p, y_p [m]; the format is centred on it.
     first_exposure : (float, float), optional
@@ -186,9 +313,15 @@ class FlightConfiguration:
     Raises
     ------
     InputError
-        Non-positive f, format or H; no photos or strips; an overlap outside
-        (0, 1); a pattern whose spacing does not divide the base or that does
-        not cover the grid points inside the format.
+        f, format or H outside :data:`FOCAL_LENGTH_RANGE`,
+        :data:`FORMAT_RANGE`, :data:`ALTITUDE_RANGE`; fewer than two photos,
+        more than :data:`MAX_PHOTOS`, a pattern beyond :data:`MAX_GRID`, a
+        block of more than :data:`MAX_POINTS` grid nodes or
+        :data:`MAX_IMAGE_POINTS` image points; an overlap outside
+        (0, :data:`MAX_OVERLAP`]; relief σ above a third of H; a radius
+        outside :data:`RADIUS_RANGE`; a seed outside [0, :data:`MAX_SEED`];
+        a pattern whose spacing does not divide the base or that does not
+        cover the grid points inside the format.
     """
 
     focal_length: float
@@ -215,52 +348,83 @@ class FlightConfiguration:
         # configurations compare equal and a TrueBlock can be matched to one.
         put = lambda name, v: object.__setattr__(self, name, v)  # noqa: E731
         what = "flight configuration"
-        for name in ("focal_length", "altitude"):
-            put(name, _scalar(getattr(self, name), f"{what}: {name}"))
-        fmt = _pair(self.format_size, "format_size")
+        put("focal_length", _within(_scalar(self.focal_length, f"{what}: focal_length", field="focal_length"),
+                                    *FOCAL_LENGTH_RANGE, f"{what}: focal_length", field="focal_length"))
+        put("altitude", _within(_scalar(self.altitude, f"{what}: altitude", field="altitude"), *ALTITUDE_RANGE,
+                                f"{what}: altitude (the flying height)", field="altitude"))
+        fmt = _pair(self.format_size, "format_size", "format_size")
         if min(fmt) <= 0:
-            raise InputError(f"{what}: format_size must be positive, got {self.format_size!r}")
+            raise InputError(f"{what}: format_size must be positive, got {_shown(self.format_size)}",
+                             field="format_size")
+        for v in fmt:
+            _within(v, *FORMAT_RANGE, f"{what}: format_size", field="format_size")
         put("format_size", fmt)
-        for name in ("photos_per_strip", "strips", "grid"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or int(v) != v:
-                raise InputError(f"{what}: {name} must be an integer, got {v!r}")
-            put(name, int(v))
-        if self.photos_per_strip < 1:
-            raise InputError(f"{what}: photos_per_strip must be at least 1, got {self.photos_per_strip}")
-        if self.strips < 1:
-            raise InputError(f"{what}: strips must be at least 1, got {self.strips}")
-        if self.grid < 2:
-            raise InputError(f"{what}: grid (pass points per photo along each axis) must be at least 2, "
-                             f"got {self.grid}")
-        p, q = float(self.forward_overlap), float(self.side_overlap)
-        if not 0 < p < 1:
-            raise InputError(f"{what}: forward_overlap is a fraction and must lie in (0, 1) "
-                             f"(0.6 for 60 %), got {self.forward_overlap!r}")
-        if not (0 <= q < 1) or (self.strips > 1 and q == 0):
-            raise InputError(f"{what}: side_overlap is a fraction and must lie in (0, 1) (0.3 for 30 %), "
-                             f"got {self.side_overlap!r}")
+        put("photos_per_strip", _count(self.photos_per_strip, f"{what}: photos_per_strip", 1, MAX_PHOTOS,
+                                       "photos_per_strip"))
+        put("strips", _count(self.strips, f"{what}: strips", 1, MAX_PHOTOS, "strips"))
+        if self.n_photos < 2:
+            raise InputError(f"{what}: photos_per_strip × strips is 1 photo; a block needs at least two "
+                             "(a single photo has no stereo overlap)", field="photos_per_strip")
+        if self.n_photos > MAX_PHOTOS:
+            raise InputError(f"{what}: {self.strips} strips × {self.photos_per_strip} photos are "
+                             f"{self.n_photos} photos; at most {MAX_PHOTOS} (each case keeps the (3n)² joint "
+                             "covariance of the stations)", field="photos_per_strip")
+        put("grid", _count(self.grid, f"{what}: grid (pass points per photo along each axis)", 2, MAX_GRID, "grid"))
+        if self.n_photos * self.grid ** 2 > MAX_IMAGE_POINTS:
+            raise InputError(f"{what}: {self.n_photos} photos of {self.grid} × {self.grid} pass points are "
+                             f"{self.n_photos * self.grid ** 2} image points; at most {MAX_IMAGE_POINTS}", field="grid")
+        p = _scalar(self.forward_overlap, f"{what}: forward_overlap", zero=True, field="forward_overlap")
+        q = _scalar(self.side_overlap, f"{what}: side_overlap", zero=True, field="side_overlap")
+        if not 0 < p <= MAX_OVERLAP:
+            raise InputError(f"{what}: forward_overlap is a fraction and must lie in (0, {MAX_OVERLAP:g}] "
+                             f"(0.6 for 60 %), got {_shown(self.forward_overlap)}", field="forward_overlap")
+        if not (0 <= q <= MAX_OVERLAP) or (self.strips > 1 and q == 0):
+            raise InputError(f"{what}: side_overlap is a fraction and must lie in (0, {MAX_OVERLAP:g}] "
+                             f"(0.3 for 30 %), got {_shown(self.side_overlap)}", field="side_overlap")
         put("forward_overlap", p)
         put("side_overlap", q)
-        put("principal_point", _pair(self.principal_point, "principal_point"))
+        pp = _pair(self.principal_point, "principal_point")
+        if any(abs(c) > f for c, f in zip(pp, fmt)):
+            raise InputError(f"{what}: principal_point {pp} lies off the format by more than its size")
+        put("principal_point", pp)
         put("first_exposure", _pair(self.first_exposure, "first_exposure"))
         if self.pattern_extent is not None:
             put("pattern_extent", _pair(self.pattern_extent, "pattern_extent"))
-        put("relief_sigma", _scalar(self.relief_sigma, f"{what}: relief_sigma", zero=True))
+        put("relief_sigma", _scalar(self.relief_sigma, f"{what}: relief_sigma", zero=True, field="relief_sigma"))
+        if self.relief_sigma > self.altitude / 3:
+            raise InputError(f"{what}: relief_sigma {self.relief_sigma:g} m is more than a third of the flying "
+                             f"height ({self.altitude:g} m): terrain 3σ high would rise above the cameras; "
+                             f"at most {self.altitude / 3:g} m", field="relief_sigma")
         if self.radius is not None:
-            put("radius", _scalar(self.radius, f"{what}: radius (None for a plane)"))
+            put("radius", _within(_scalar(self.radius, f"{what}: radius (None for a plane)", field="radius"),
+                                  *RADIUS_RANGE, f"{what}: radius (None for a plane)", field="radius"))
         put("attitude", _triple(self.attitude, f"{what}: attitude"))
         put("attitude_sigma", _triple(self.attitude_sigma, f"{what}: attitude_sigma", nonnegative=True))
+        if max(self.attitude_sigma) > MAX_ANGLE_SIGMA:
+            raise InputError(f"{what}: attitude_sigma must be at most {MAX_ANGLE_SIGMA:g} rad, "
+                             f"got {_shown(self.attitude_sigma)}")
         put("position_sigma", _triple(self.position_sigma, f"{what}: position_sigma", nonnegative=True))
         put("single_ray_points", bool(self.single_ray_points))
-        put("seed", int(self.seed))
+        put("seed", _count(self.seed, f"{what}: seed", 0, MAX_SEED, "seed"))
         self.grid_steps  # validates the pattern  # noqa: B018
+        ncol, nrow = self.grid_shape
+        if ncol * nrow > MAX_POINTS:
+            raise InputError(f"{what}: the block's pass-point grid has {ncol} × {nrow} = {ncol * nrow} nodes; "
+                             f"at most {MAX_POINTS} (fewer photos, strips or pattern points)")
+        L = self.size
+        if max(self.position_sigma) > SIGMA_RELATIVE[1] * L:
+            raise InputError(f"{what}: position_sigma must be at most {SIGMA_RELATIVE[1]:g}× the block's size "
+                             f"({L:.4g} m), got {_shown(self.position_sigma)}")
+        if max(map(abs, self.first_exposure)) > 1e6 * L:
+            # Coordinates 10⁶ block sizes from the origin keep 10 digits for the block itself.
+            raise InputError(f"{what}: first_exposure lies more than 10⁶× the block's size ({L:.4g} m) from "
+                             "the origin; the block's coordinates would lose their digits")
         if self.radius is not None:
             extent = np.abs(np.array(self.first_exposure)) + self.grid_spacing * (
                 np.array(self.grid_shape) + 1)
             if np.max(extent) > 0.5 * self.radius:
                 raise InputError(f"{what}: the block spans more than half a radian of the sphere "
-                                 f"(radius {self.radius:g} m); it is no longer a local strip")
+                                 f"(radius {self.radius:g} m); it is no longer a local strip", field="radius")
 
     # -- derived geometry -------------------------------------------------
     @property
@@ -294,10 +458,11 @@ class FlightConfiguration:
         n = self.grid - 1
         if self.pattern_extent is not None:
             return np.array(self.pattern_extent)
-        cx = (1 - self.forward_overlap) * n / math.ceil((1 - self.forward_overlap) * n - 1e-9)
+        # At least one spacing per base: a base below one rounds to 0 (and would divide by it).
+        cx = (1 - self.forward_overlap) * n / max(1, math.ceil((1 - self.forward_overlap) * n - 1e-9))
         if self.strips == 1:
             return np.array([cx, cx])
-        cy = (1 - self.side_overlap) * n / math.ceil((1 - self.side_overlap) * n - 1e-9)
+        cy = (1 - self.side_overlap) * n / max(1, math.ceil((1 - self.side_overlap) * n - 1e-9))
         return np.array([cx, cy])
 
     @property
@@ -342,6 +507,14 @@ class FlightConfiguration:
         """Number of grid columns (along X) and rows (along Y) of the whole block."""
         mx, my = self.grid_steps
         return (self.photos_per_strip - 1) * mx + self.grid, (self.strips - 1) * my + self.grid
+
+    @property
+    def size(self) -> float:
+        """The block's size L [m]: the largest of its pass-point grid's extent
+        along X and Y and the flying height. Bounds of σ are relative to it
+        (:data:`SIGMA_RELATIVE`)."""
+        ext = self.grid_spacing * (np.array(self.grid_shape) - 1)
+        return float(max(float(np.max(ext)), self.altitude))
 
     @property
     def interior(self) -> np.ndarray:
@@ -566,16 +739,19 @@ _MASKS = {"all": (True,) * 6, "orientation": (True,) * 6, "position": (True,) * 
 
 
 def _mask(value, photo: str) -> tuple[bool, ...]:
+    """A name of :data:`_MASKS`, or six booleans (NumPy's included); numbers,
+    strings and tables are not read as booleans."""
     if isinstance(value, str):
         if value not in _MASKS:
-            raise InputError(f"fixed components of photo '{photo}': expected one of {', '.join(_MASKS)} or six "
-                             f"booleans, got {value!r}")
+            raise InputError(f"fixed components of photo {_shown(photo, 40)}: expected one of {', '.join(_MASKS)} "
+                             f"or six booleans, got {_shown(value)}", field="fixed_components")
         return _MASKS[value]
-    a = np.broadcast_to(np.asarray(value, dtype=bool), (6,)) if np.ndim(value) == 0 or len(value) == 6 else None
-    if a is None:
-        raise InputError(f"fixed components of photo '{photo}': expected six booleans "
-                         f"(X_c, Y_c, Z_c, ω, φ, κ), got {value!r}")
-    return tuple(bool(x) for x in a)
+    six = (isinstance(value, (list, tuple, np.ndarray)) and len(value) == 6
+           and all(isinstance(x, (bool, np.bool_)) for x in value))
+    if not six:
+        raise InputError(f"fixed components of photo {_shown(photo, 40)}: expected six booleans "
+                         f"(X_c, Y_c, Z_c, ω, φ, κ), got {_shown(value)}", field="fixed_components")
+    return tuple(bool(x) for x in value)
 
 
 @dataclass(frozen=True)
@@ -633,19 +809,23 @@ class ObservationErrors:
 
     def __post_init__(self) -> None:
         put = lambda name, v: object.__setattr__(self, name, v)  # noqa: E731
-        put("image_sigma", _scalar(self.image_sigma, "observation errors: image_sigma"))
+        put("image_sigma", _sigma(self.image_sigma, "image_sigma"))
         if self.tracking is not None and not isinstance(self.tracking, TrackingModel):
-            put("tracking", _scalar(self.tracking, "observation errors: a tracking σ"))
+            put("tracking", _sigma(self.tracking, "tracking"))
         if self.altimeter_sigma is not None:
-            put("altimeter_sigma", _scalar(self.altimeter_sigma, "observation errors: altimeter_sigma"))
+            put("altimeter_sigma", _sigma(self.altimeter_sigma, "altimeter_sigma"))
         for name in ("attitude_sigma", "control_sigma"):
             v = getattr(self, name)
             if v is not None:
-                v = _triple(v, f"observation errors: {name}", nonnegative=True)
+                v = _triple(v, f"observation errors: {name}", nonnegative=True, field=name)
                 if min(v) <= 0:
                     raise InputError(f"observation errors: {name} must be positive (None to leave out or hold "
-                                     f"fixed), got {getattr(self, name)!r}")
-                put(name, v)
+                                     f"fixed), got {_shown(getattr(self, name))}", field=name)
+                put(name, tuple(_sigma(x, name) for x in v))
+        if self.attitude_sigma is not None and max(self.attitude_sigma) > MAX_ANGLE_SIGMA:
+            raise InputError(f"observation errors: attitude_sigma must be at most {MAX_ANGLE_SIGMA:g} rad "
+                             f"({_arcsec_text(MAX_ANGLE_SIGMA)}), got {max(self.attitude_sigma):g} rad",
+                             field="attitude_sigma")
         for name in ("control", "check"):
             v = getattr(self, name)
             put(name, v if isinstance(v, str) else tuple(str(x) for x in v))
@@ -659,6 +839,46 @@ class ObservationErrors:
         fc = self.fixed_components
         items = fc.items() if isinstance(fc, Mapping) else fc
         put("fixed_components", tuple((str(k), _mask(v, str(k))) for k, v in items))
+
+    def check_scale(self, config: "FlightConfiguration") -> None:
+        """Refuse σ out of proportion to the block they are drawn for.
+
+        Lengths (tracking, altimeter, control) must lie within
+        :data:`SIGMA_RELATIVE` × the block's size L
+        (:attr:`FlightConfiguration.size`): above 10³·L an observation says
+        nothing about the block and only feeds overflow; below 10⁻¹²·L it is
+        finer than the rounding of the block's coordinates; the altimeter's
+        at most a tenth of the flying height (the range it measures). The
+        image σ must lie within :data:`SIGMA_RELATIVE` × the format side and
+        at most :data:`MAX_IMAGE_SIGMA` of it. A :class:`TrackingModel` is
+        judged by the σ of its farthest station.
+
+        Raises
+        ------
+        InputError
+            With ``field`` the attribute at fault (``"image_sigma"``,
+            ``"tracking"``, ``"altimeter_sigma"``, ``"control_sigma"``).
+        """
+        L, (lo, hi) = config.size, SIGMA_RELATIVE
+        of = f"the block's size of {L:.4g} m"
+        fmt = min(config.format_size)
+        _in_scale(self.image_sigma, fmt, lo, MAX_IMAGE_SIGMA, "image_sigma", f"the format side of {fmt:g} m")
+        t = self.tracking
+        if isinstance(t, TrackingModel):
+            far = float(np.max(t.station_sigma([config.photos_per_strip - 1, 1])))
+            _in_scale(far, L, lo, hi, "tracking", of,
+                      what=f"the tracking σ of the farthest station ({far:.4g} m, from σ_V {t.sigma_v:g} m/s)")
+        elif t is not None:
+            _in_scale(t, L, lo, hi, "tracking", of)
+        if self.altimeter_sigma is not None:
+            _in_scale(self.altimeter_sigma, L, lo, hi, "altimeter_sigma", of)
+            if self.altimeter_sigma > config.altitude / 10:
+                # A range drawn 10σ short of the flying height is negative.
+                raise InputError(f"altimeter_sigma {self.altimeter_sigma:g} m is more than a tenth of the flying "
+                                 f"height ({config.altitude:g} m, the range it measures): ranges would be drawn "
+                                 f"negative; at most {config.altitude / 10:.4g} m", field="altimeter_sigma")
+        for v in self.control_sigma or ():
+            _in_scale(v, L, lo, hi, "control_sigma", of)
 
     @classmethod
     def wong1974(cls, sigma_v: float | None = 0.5, *, altimeter: bool = True, attitude: bool = True,
@@ -705,7 +925,24 @@ class Approximations:
     def __post_init__(self) -> None:
         for name in ("position_sigma", "attitude_sigma", "point_sigma"):
             if getattr(self, name) is not None:
-                _scalar(getattr(self, name), f"approximations: {name}", zero=True)
+                object.__setattr__(self, name, _scalar(getattr(self, name), f"approximations: {name}", zero=True,
+                                                       field=name))
+        if self.attitude_sigma > MAX_ANGLE_SIGMA:
+            raise InputError(f"approximations: attitude_sigma must be at most {MAX_ANGLE_SIGMA:g} rad "
+                             f"({math.degrees(MAX_ANGLE_SIGMA):.4g}°), got {self.attitude_sigma:g} rad: a start "
+                             "that far off is no approximation", field="attitude_sigma")
+
+    def check_scale(self, config: FlightConfiguration) -> None:
+        """Refuse start perturbations of more than 10³ × the block's size
+        (:data:`SIGMA_RELATIVE`; zero, the truth as the start, is allowed).
+        InputError with ``field`` the attribute at fault."""
+        L = config.size
+        for name in ("position_sigma", "point_sigma"):
+            v = getattr(self, name)
+            if v is not None and v > SIGMA_RELATIVE[1] * L:
+                raise InputError(f"approximations: {name} {v:g} m is more than {SIGMA_RELATIVE[1]:g}× the "
+                                 f"block's size of {L:.4g} m: a start that far off is no approximation; at most "
+                                 f"{SIGMA_RELATIVE[1] * L:.4g} m", field=name)
 
 
 @dataclass(eq=False)
@@ -790,7 +1027,8 @@ class SimulatedBlock:
 def _select(which: Sequence[str] | str, truth: TrueBlock, what: str) -> list[str]:
     if isinstance(which, str):
         if which != "corners":
-            raise InputError(f"observation errors: {what} must be point ids or 'corners', got {which!r}")
+            raise InputError(f"observation errors: {what} must be point ids or 'corners', got {_shown(which)}",
+                             field=what)
         # Extreme columns of the block, and in each its extreme rows.
         g = truth.grid_index
         corners = []
@@ -801,8 +1039,8 @@ def _select(which: Sequence[str] | str, truth: TrueBlock, what: str) -> list[str
     known = set(truth.point_ids)
     for p in which:
         if p not in known:
-            raise InputError(f"observation errors: {what} point '{p}' is not a point of the block "
-                             f"({truth.point_ids[0]} … {truth.point_ids[-1]})")
+            raise InputError(f"observation errors: {what} point {_shown(p, 40)} is not a point of the block "
+                             f"({truth.point_ids[0]} … {truth.point_ids[-1]})", field=what)
     return list(dict.fromkeys(which))
 
 
@@ -864,18 +1102,20 @@ def generate(config: FlightConfiguration, errors: ObservationErrors, rng: np.ran
     fixed = np.zeros((n, 6), dtype=bool)
     for p in errors.fixed_photos:
         if p not in photo_pos:
-            raise InputError(f"observation errors: fixed photo '{p}' is not a photo of the block (1 … {n})")
+            raise InputError(f"observation errors: fixed photo {_shown(p, 40)} is not a photo of the block (1 … {n})",
+                             field="fixed_photos")
         fixed[photo_pos[p]] = True
     for p, mask in errors.fixed_components:
         if p not in photo_pos:
-            raise InputError(f"observation errors: fixed components of unknown photo '{p}' (photos 1 … {n})")
+            raise InputError(f"observation errors: fixed components of unknown photo {_shown(p, 40)} (photos 1 … {n})",
+                             field="fixed_components")
         fixed[photo_pos[p]] |= mask
 
     control = _select(errors.control, t, "control")
     check = _select(errors.check, t, "check")
     if set(control) & set(check):
-        raise InputError(f"observation errors: point '{sorted(set(control) & set(check))[0]}' is both control "
-                         "and check point")
+        raise InputError(f"observation errors: point {_shown(sorted(set(control) & set(check))[0], 40)} is both "
+                         "control and check point", field="check")
     pt_pos = {p: k for k, p in enumerate(t.point_ids)}
     is_check = np.zeros(m, dtype=bool)
     is_check[[pt_pos[p] for p in check]] = True
@@ -935,7 +1175,7 @@ def generate(config: FlightConfiguration, errors: ObservationErrors, rng: np.ran
                 rows = np.flatnonzero(t.obs_photo == i)
                 if not np.isfinite(dist[rows]).any():
                     raise InputError(f"observation errors: photo {t.photo_ids[i]} images only check points; "
-                                     "it has no range target")
+                                     "it has no range target", field="check")
                 target[i] = t.obs_point[rows[np.argmin(dist[rows])]]
         ranged = np.arange(n)
         true_r = np.linalg.norm(t.points[target] - t.orientation[:, :3], axis=1)

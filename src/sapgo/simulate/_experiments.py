@@ -17,7 +17,8 @@ from typing import Literal, Sequence
 
 import numpy as np
 
-from ._dtagen import Approximations, FlightConfiguration, ObservationErrors, apollo15_strip
+from ..errors import InputError
+from ._dtagen import Approximations, FlightConfiguration, ObservationErrors, _count, apollo15_strip
 from ._study import Study, _truth, run_case
 
 #: The seeds' four control combinations (§3.3.1, §3.4), by name: (altimeter, attitude).
@@ -29,6 +30,10 @@ COMBINATIONS: dict[str, tuple[bool, bool]] = {
 }
 #: The seeds' three tracking accuracies σ_V [m/s].
 SIGMA_V = (0.1, 0.5, 1.0)
+#: Most cases per combination of :func:`control_effectiveness`: σ depends on
+#: the observations only through the linearisation point, so it no longer
+#: changes long before; 1000 cases of 12 combinations run for about 20 minutes.
+MAX_EFFECTIVENESS_CASES = 1000
 
 
 def apollo15_study(controls: str = "all", sigma_v: float = 0.5, *, cases: int = 200, seed: int = 0,
@@ -57,7 +62,7 @@ def apollo15_study(controls: str = "all", sigma_v: float = 0.5, *, cases: int = 
     study : keyword arguments of :class:`Study`
     """
     if controls not in COMBINATIONS:
-        raise ValueError(f"controls must be one of {', '.join(map(repr, COMBINATIONS))}, got {controls!r}")
+        raise InputError(f"controls must be one of {', '.join(map(repr, COMBINATIONS))}, got {controls!r}")
     alt, att = COMBINATIONS[controls]
     errors = ObservationErrors.wong1974(sigma_v, altimeter=alt, attitude=att, correlation=correlation)
     if truth_correlation not in (None, correlation):
@@ -134,10 +139,14 @@ def control_effectiveness(sigma_v: Sequence[float] = SIGMA_V,
 
     σ is a priori by default (σ0 as stated: a design study predicts before
     any data exist), averaged (RMS) over the converged ones of ``cases``
-    simulated cases (NaN for a combination none of whose cases converged).
+    simulated cases (NaN for a combination none of whose cases converged);
+    ``cases`` from 1 to :data:`MAX_EFFECTIVENESS_CASES`.
     """
     config = config or apollo15_strip()
+    cases = _count(cases, "control effectiveness: cases", 1, MAX_EFFECTIVENESS_CASES, "cases")
     sv, combos = tuple(float(s) for s in sigma_v), tuple(combinations)
+    if not sv or not combos:
+        raise InputError("control effectiveness: give at least one σ_V and one combination of controls")
     centre = station = None
     ids = centre_ids = None
     for i, s in enumerate(sv):

@@ -9,12 +9,19 @@ gives the same numbers, bit for bit, serially, on a local process pool, or on
 a Dask cluster of the same machines, in any order of completion.
 
 A case counts in the statistics only if the engine's stopping rule fired
-(status ``"converged"``); the others keep their status and the engine's
-message, and are reported by reason (:meth:`StudyResult.failures`). The
-verdict (:meth:`StudyResult.findings`) is a ladder whose first rung that
-fails is the headline: no case converged; σ0 grossly off its a-priori value
-in most cases; σ under-covers the true errors; σ over-states them; only if
-none fails, σ covers them.
+and its numbers are finite (status ``"converged"``); the others keep their
+status (``"non-finite"`` where σ0, a σ or a true error overflowed) and the
+engine's message, and are reported by reason (:meth:`StudyResult.failures`).
+The verdict (:meth:`StudyResult.findings`) is a ladder whose first rung that
+fails is the headline: no case converged, or a converged case holds inf or
+NaN; σ0 grossly off its a-priori value in most cases, or σ beyond 10³ block
+sizes (or below the coordinates' rounding); σ under-covers the true errors;
+σ over-states them; only if none fails, σ covers them.
+
+A study's size is bounded so that it runs on a laptop (:class:`Study`): at
+most :data:`MAX_CASES` cases and :data:`MAX_RESULT_BYTES` of kept results,
+:data:`MAX_ITERATIONS` iterations per case; the block's own bounds are
+:class:`FlightConfiguration`'s.
 """
 
 from __future__ import annotations
@@ -35,9 +42,10 @@ import scipy.linalg  # noqa: F401 - loads SciPy's BLAS now, so that _one_blas_th
 from scipy import stats
 
 from ..bundle import adjust
-from ..errors import SapgoError
+from ..errors import InputError, SapgoError
 from ..statistics import Coverage, coverage, nan_rms, variance_factor_test
-from ._dtagen import Approximations, FlightConfiguration, ObservationErrors, TrueBlock, generate, true_block
+from ._dtagen import (MAX_SEED, SIGMA_RELATIVE, Approximations, FlightConfiguration, ObservationErrors, TrueBlock,
+                      _count, _shown, generate, true_block)
 
 Scale = Literal["a posteriori", "a priori"]
 Stop = Literal["corrections", "wong1974"]
@@ -45,6 +53,32 @@ STOP_RULES = ("corrections", "wong1974")
 AXES = ("X", "Y", "Z")
 #: Confidence of the χ² interval of m0/σ0 that each case's σ0 is tested against.
 SIGMA0_CONFIDENCE = 0.95
+#: Most cases of a study (the command line's ``--cases`` stops there too): a
+#: million cases of the smallest block run for hours.
+MAX_CASES = 1_000_000
+#: Memory the cases of one study may keep [bytes]: every case holds its true
+#: errors, σ and the joint covariance of the stations (:func:`case_bytes`), and
+#: a laptop must hold them all, with room for the statistics over them.
+MAX_RESULT_BYTES = 2 * 1024**3
+#: Most iterations of a case (as the command line's ``--max-iterations``):
+#: Gauss–Newton converges in a handful; a larger cap only postpones "not
+#: converged", and every iteration is kept in the case's history.
+MAX_ITERATIONS = 10_000
+#: Tolerances of the stopping rules, as fractions of σ or σ0: below 10⁻¹² a
+#: rule asks for changes under the rounding of the sums; above 1 it stops
+#: while the corrections are still larger than σ.
+TOLERANCE_RANGE = (1e-12, 1.0)
+
+
+def case_bytes(config: FlightConfiguration, max_iterations: int = 30) -> int:
+    """Memory one :class:`Case` of ``config`` keeps [bytes], at most: the
+    (3n)² joint covariance of the stations, three (n, 6) and three (m, 3)
+    arrays (m at most the block's grid nodes), the iteration history, and
+    about 2 kB of Python objects."""
+    n = config.n_photos
+    ncol, nrow = config.grid_shape
+    floats = 9 * n * n + 18 * n + 9 * ncol * nrow + 2 * (int(max_iterations) + 1)
+    return 8 * floats + 6 * n + 2048
 
 
 # ---------------------------------------------------------------------------
@@ -179,9 +213,14 @@ class Study:
 
     Raises
     ------
-    ValueError
-        A non-positive number of cases, an unknown scale or stopping rule,
-        max_iterations below 1, a tolerance that is not a positive number.
+    InputError
+        (a ValueError) Cases outside [1, :data:`MAX_CASES`] or more than
+        :data:`MAX_RESULT_BYTES` of results hold (:func:`case_bytes`); a
+        seed outside [0, 2⁶³ − 1]; an unknown scale or stopping rule;
+        max_iterations outside [1, :data:`MAX_ITERATIONS`]; a tolerance
+        outside :data:`TOLERANCE_RANGE`; a σ out of proportion to the block
+        (:meth:`ObservationErrors.check_scale`,
+        :meth:`Approximations.check_scale`).
     """
 
     config: FlightConfiguration
@@ -197,19 +236,44 @@ class Study:
     name: str = ""
 
     def __post_init__(self) -> None:
-        if int(self.cases) != self.cases or self.cases < 1:
-            raise ValueError(f"study: cases must be a positive integer, got {self.cases!r}")
+        # InputError is a ValueError: one line on the command line, which
+        # re-validates a study whose cases or seed it replaces.
+        if not isinstance(self.config, FlightConfiguration):
+            raise InputError(f"study: config must be a FlightConfiguration, got {type(self.config).__name__}")
+        if not isinstance(self.errors, ObservationErrors):
+            raise InputError(f"study: errors must be an ObservationErrors, got {type(self.errors).__name__}")
+        if not isinstance(self.approximations, Approximations):
+            raise InputError("study: approximations must be an Approximations, got "
+                             f"{type(self.approximations).__name__}")
+        object.__setattr__(self, "max_iterations",
+                           _count(self.max_iterations, "study: max_iterations", 1, MAX_ITERATIONS,
+                                  "max_iterations"))
+        object.__setattr__(self, "cases", _count(self.cases, "study: cases", 1, MAX_CASES, "cases"))
+        object.__setattr__(self, "seed", _count(self.seed, "study: seed", 0, MAX_SEED, "seed"))
         if self.scale not in ("a posteriori", "a priori"):
-            raise ValueError(f"study: scale must be 'a posteriori' or 'a priori', got {self.scale!r}")
+            raise InputError(f"study: scale must be 'a posteriori' or 'a priori', got {_shown(self.scale)}",
+                             field="scale")
         if self.stop not in STOP_RULES:
-            raise ValueError(f"study: stop must be 'corrections' or 'wong1974', got {self.stop!r}")
-        if isinstance(self.max_iterations, bool) or int(self.max_iterations) != self.max_iterations \
-                or self.max_iterations < 1:
-            raise ValueError(f"study: max_iterations must be an integer ≥ 1, got {self.max_iterations!r}")
+            raise InputError(f"study: stop must be 'corrections' or 'wong1974', got {_shown(self.stop)}",
+                             field="stop")
+        lo, hi = TOLERANCE_RANGE
         for name in ("correction_tol", "sigma0_rtol"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                raise ValueError(f"study: {name} must be a positive number, got {v!r}")
+                raise InputError(f"study: {name} must be a positive number, got {_shown(v)}", field=name)
+            if not lo <= v <= hi:
+                raise InputError(f"study: {name} must lie between {lo:g} and {hi:g} (a fraction of "
+                                 f"{'σ' if name == 'correction_tol' else 'σ0'}), got {v:g}", field=name)
+        if not isinstance(self.name, str):
+            raise InputError(f"study: name must be a string, got {_shown(self.name)}", field="name")
+        self.errors.check_scale(self.config)
+        self.approximations.check_scale(self.config)
+        each = case_bytes(self.config, self.max_iterations)
+        most = max(1, MAX_RESULT_BYTES // each)
+        if self.cases > most:
+            raise InputError(f"study: {self.cases} cases of this block ({self.config.n_photos} photos) would keep "
+                             f"{self.cases * each / 1e9:.3g} GB of results; at most {most} cases "
+                             f"({MAX_RESULT_BYTES / 2**30:g} GiB)", field="cases")
 
 
 @functools.lru_cache(maxsize=8)
@@ -229,9 +293,11 @@ class Case:
     case : int
     status : str
         The iteration's status (``"converged"`` only when the study's
-        stopping rule fired; ``"max_iterations"``, ``"diverging"``,
-        ``"oscillating"``, ``"stalled"``), or ``"failed"`` when the
-        adjustment raised (the arrays are then NaN).
+        stopping rule fired and every number of the case is finite;
+        ``"max_iterations"``, ``"diverging"``, ``"oscillating"``,
+        ``"stalled"``), ``"non-finite"`` when the rule fired but σ0, a true
+        error or a σ overflowed, or ``"failed"`` when the adjustment raised
+        (the arrays are then NaN).
     message : str
         The engine's words for the status: how it converged, or why not (the
         exception's message for a failed case, e.g. which datum directions
@@ -312,12 +378,37 @@ def _run_case(study: Study, case: int) -> Case:
     cov = res.lsq.covariance_of([("stations", k) for k in order], scale=study.scale)
     six = cov.reshape(n, 6, n, 6)
     hist = res.lsq.history
-    return Case(case, res.lsq.status, res.lsq.message, res.lsq.iterations, float(res.sigma0),
-                float(res.sigma0_apriori), int(res.lsq.redundancy), np.array([h.sigma0 for h in hist]),
-                np.array([math.nan] + [h.max_correction_ratio for h in hist[1:]]),
-                eo_err, eo_sd, eo_corr, res.orientation_flagged[order],
-                six[:, :3, :, :3].reshape(3 * n, 3 * n), pt_err, pt_sd, pt_corr,
-                "; ".join(res.geometry))
+    out = Case(case, res.lsq.status, res.lsq.message, res.lsq.iterations, float(res.sigma0),
+               float(res.sigma0_apriori), int(res.lsq.redundancy), np.array([h.sigma0 for h in hist]),
+               np.array([math.nan] + [h.max_correction_ratio for h in hist[1:]]),
+               eo_err, eo_sd, eo_corr, res.orientation_flagged[order],
+               six[:, :3, :, :3].reshape(3 * n, 3 * n), pt_err, pt_sd, pt_corr,
+               "; ".join(res.geometry))
+    bad = _nonfinite(out)
+    if out.status == "converged" and bad:
+        # The stopping rule fired, but the numbers overflowed (or lost all
+        # meaning): such a case is no evidence about σ, and its inf/NaN must
+        # not reach the statistics as if it were.
+        out.status = "non-finite"
+        out.message = f"the stopping rule fired, but these numbers are not finite: {bad}"
+    return out
+
+
+def _nonfinite(c: Case) -> str:
+    """What of a case's numbers is not finite, in words ("" if all are): σ0,
+    the true errors, σ or joint covariance of the stations, or a point's σ
+    or true error (a NaN pair is a point the case does not hold)."""
+    what = []
+    if not (math.isfinite(c.sigma0) and math.isfinite(c.sigma0_apriori)):
+        what.append("σ0")
+    if not np.all(np.isfinite(c.eo_error)):
+        what.append("the stations' true errors")
+    if not (np.all(np.isfinite(c.eo_std)) and np.all(np.isfinite(c.position_cov))):
+        what.append("the stations' σ")
+    pe, ps = np.isfinite(c.point_error), np.isfinite(c.point_std)
+    if np.any(pe != ps) or np.any(np.isinf(c.point_error)) or np.any(np.isinf(c.point_std)):
+        what.append("the points' σ or true errors")
+    return ", ".join(what)
 
 
 def _run_chunk(study: Study, cases: Sequence[int]) -> list[Case]:
@@ -406,6 +497,7 @@ def run_study(study: Study, *, workers: int | None = None, scheduler: str | None
                 client.close()
     elif (workers or _cpus()) > 1 and K > 1:
         from concurrent.futures import ProcessPoolExecutor, as_completed as done
+        from concurrent.futures.process import BrokenProcessPool
         import multiprocessing as mp
         # spawn: no inherited BLAS threads or locks; each worker one BLAS thread.
         ctx = mp.get_context("spawn")
@@ -419,6 +511,10 @@ def run_study(study: Study, *, workers: int | None = None, scheduler: str | None
                     out = f.result()
                     results.update((c.case, c) for c in out)
                     bar.advance(len(out))
+            except BrokenProcessPool as exc:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise SapgoError(f"a worker process died while running the cases (killed, or out of memory: "
+                                 f"{len(results)} of {K} cases were done); try fewer --workers") from exc
             except BaseException:
                 # Else leaving the with block waits for every chunk still queued.
                 pool.shutdown(wait=False, cancel_futures=True)
@@ -705,6 +801,13 @@ class StudyResult:
         incomplete datum): the study cannot be run as configured."""
         return bool(self.cases) and all(c.status == "failed" for c in self.cases)
 
+    def nonfinite_cases(self) -> list[tuple[int, str]]:
+        """Converged cases holding numbers that are not finite, as (case,
+        what in words). :func:`run_case` gives such a case the status
+        ``"non-finite"``, so this is empty unless the cases were made or
+        changed otherwise; :meth:`findings` then judges nothing."""
+        return [(c.case, why) for c in self.cases if c.status == "converged" and (why := _nonfinite(c))]
+
     def failures(self) -> list[Failure]:
         """The cases that did not converge, grouped by status and message, in
         the order of their first case."""
@@ -725,12 +828,20 @@ class StudyResult:
         alpha = 1.0 - confidence
         ratios, above, below = [], 0, 0
         for c in self.cases:
-            if c.status != "converged":
+            if c.status != "converged" or c.redundancy <= 0:  # no redundancy: σ0 not estimable
+                continue
+            with np.errstate(all="ignore"):
+                r = float(np.float64(c.sigma0) / np.float64(c.sigma0_apriori))
+            if math.isnan(r):  # not testable; findings() says why (non-finite numbers)
+                continue
+            if r > 1e150:
+                # Beyond every χ² interval; r² would overflow the test's arithmetic.
+                ratios.append(r)
+                above += 1
                 continue
             t = variance_factor_test(c.sigma0, c.sigma0_apriori, c.redundancy, alpha=alpha)
-            if t is None:  # no redundancy: σ0 not estimable, nothing to test
+            if t is None:
                 continue
-            r = c.sigma0 / c.sigma0_apriori
             ratios.append(r)
             above += r > t.high
             below += r < t.low
@@ -755,14 +866,17 @@ class StudyResult:
 
     def expected_rms(self, which: Literal["stations", "points"] = "stations") -> np.ndarray:
         """RMS over converged cases of σ: (n, 6) or (m, 3)."""
-        return nan_rms(self.eo("std") if which == "stations" else self.points("std"))
+        with np.errstate(over="ignore"):  # squares beyond the float range: inf
+            return nan_rms(self.eo("std") if which == "stations" else self.points("std"))
 
     def true_rms(self, which: Literal["stations", "points"] = "stations") -> np.ndarray:
         """RMS over converged cases of the true errors: (n, 6) or (m, 3)."""
-        return nan_rms(self.eo("error") if which == "stations" else self.points("error"))
+        with np.errstate(over="ignore"):  # squares beyond the float range: inf
+            return nan_rms(self.eo("error") if which == "stations" else self.points("error"))
 
     def correction_rms(self, which: Literal["stations", "points"] = "stations") -> np.ndarray:
-        return nan_rms(self.eo("correction") if which == "stations" else self.points("correction"))
+        with np.errstate(over="ignore"):  # squares beyond the float range: inf
+            return nan_rms(self.eo("correction") if which == "stations" else self.points("correction"))
 
     def overstatement(self) -> float:
         """Expected RMS over true RMS of the free station positions, pooled
@@ -773,8 +887,11 @@ class StudyResult:
         ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
         if not ok.any():
             return math.nan
-        true = float(np.sqrt(np.mean(e[ok] ** 2)))
-        return float(np.sqrt(np.mean(s[ok] ** 2))) / true if true > 0 else math.inf
+        with np.errstate(over="ignore"):
+            true, expected = float(np.sqrt(np.mean(e[ok] ** 2))), float(np.sqrt(np.mean(s[ok] ** 2)))
+        if not (math.isfinite(true) and math.isfinite(expected)):
+            return math.nan  # squares beyond the float range: no ratio to state
+        return expected / true if true > 0 else math.inf
 
     def flagged_fraction(self) -> np.ndarray:
         """Per station and component, the fraction of converged cases whose
@@ -818,17 +935,26 @@ class StudyResult:
         out = []
         for k in self.free_stations:
             vals = []
+            dof = 0
             for c in ok:
                 C = c.position_cov[3 * k:3 * k + 3, 3 * k:3 * k + 3]
                 e = c.eo_error[k, :3]
                 free = np.diag(C) > 0
-                if free.any():
-                    vals.append(float(e[free] @ np.linalg.solve(C[np.ix_(free, free)], e[free])))
+                if not free.any() or not (np.all(np.isfinite(C)) and np.all(np.isfinite(e))):
+                    continue
+                try:
+                    with np.errstate(all="ignore"):
+                        v = float(e[free] @ np.linalg.solve(C[np.ix_(free, free)], e[free]))
+                except np.linalg.LinAlgError:  # a singular 3×3 block: no χ² for this case
+                    continue
+                if math.isfinite(v):
+                    vals.append(v)
+                    # Per-station components can be partly fixed; count the free ones.
+                    dof += int(free.sum())
             if not vals:
                 continue
-            total = float(np.sum(vals))
-            # Per-station components can be partly fixed; use the actual count.
-            dof = int(sum(int((np.diag(c.position_cov[3 * k:3 * k + 3, 3 * k:3 * k + 3]) > 0).sum()) for c in ok))
+            with np.errstate(over="ignore"):
+                total = float(np.sum(vals))
             p = 2 * min(stats.chi2.cdf(total, dof), stats.chi2.sf(total, dof))
             out.append(Nees(self.truth.photo_ids[k], total / len(vals), float(p), len(vals), bool(p >= 0.01)))
         return out
@@ -850,18 +976,21 @@ class StudyResult:
                 if not x.any():  # every free station at one step: no slope
                     continue
                 w = x / (x @ x)
-                b.append(float(w @ c.eo_error[free, a]))
-                sb.append(float(np.sqrt(max(w @ C[np.ix_(free, free)] @ w, 0.0))))
-            if not b:
-                continue
+                with np.errstate(over="ignore", invalid="ignore"):  # inf/NaN are dropped below
+                    b.append(float(w @ c.eo_error[free, a]))
+                    sb.append(float(np.sqrt(max(w @ C[np.ix_(free, free)] @ w, 0.0))))
             b, sb = np.array(b), np.array(sb)
-            z2 = (b / sb) ** 2
-            total = float(z2.sum())
+            keep = np.isfinite(b) & np.isfinite(sb) & (sb > 0)
+            if not keep.any():
+                continue
+            b, sb = b[keep], sb[keep]
+            with np.errstate(over="ignore"):  # z² beyond the float range is inf: p = 0, inconsistent
+                z2 = (b / sb) ** 2
+                total, mean = float(z2.sum()), float(z2.mean())
+                rms_b, rms_sb = float(np.sqrt(np.mean(b ** 2))), float(np.sqrt(np.mean(sb ** 2)))
             # Upper tail only: slopes smaller than predicted are no accumulation.
             p = float(stats.chi2.sf(total, z2.size))
-            mean = float(z2.mean())
-            out.append(Trend(axis, float(np.sqrt(np.mean(b ** 2))), float(np.sqrt(np.mean(sb ** 2))),
-                             mean, p, int(z2.size), not (mean > 1.0 and p < 0.01)))
+            out.append(Trend(axis, rms_b, rms_sb, mean, p, int(z2.size), not (mean > 1.0 and p < 0.01)))
         return out
 
     # -- the verdict ------------------------------------------------------
@@ -870,9 +999,14 @@ class StudyResult:
 
         The headline is the first rung of this ladder that fails:
 
-        1. no case converged (the reasons; no statistics);
+        1. no case converged (the reasons; no statistics); or a converged
+           case holds numbers that are not finite (σ0, a true error, a σ: no
+           statistics — σ is not judged);
         2. σ0 fails its χ² test in most converged cases — σ0 is N× the
-           a-priori value, and σ is not judged to cover anything;
+           a-priori value, and σ is not judged to cover anything; the
+           stations' σ exceed 10³ × the block's size (the block is not
+           determined) or fall below 10⁻¹² × it (below the rounding of the
+           coordinates) — σ is not judged either;
         3. σ under-covers the true errors: a station with too few within 3σ,
            or too few over all stations within 1σ, 2σ or 3σ;
         4. σ over-states them: too many within 1σ, 2σ or 3σ over all
@@ -896,6 +1030,16 @@ class StudyResult:
         if not k_ok:
             what = "no case converged" + (" — the study is impossible as configured" if self.impossible else "")
             return [Finding("warning", f"{what}: {_reasons(fails)}; no statistics")] + weak_words
+        unconverged = ([Finding("warning", f"{K - k_ok} of {K} cases did not converge — {_reasons(fails)}; the "
+                                           f"statistics use the {k_ok} converged cases only")] if k_ok < K else [])
+        # run_case demotes a converged case whose numbers overflowed; a result
+        # put together otherwise may still hold one, and no statistic over an
+        # inf or a NaN means anything.
+        bad = self.nonfinite_cases()
+        if bad:
+            return [Finding("warning", f"{len(bad)} of {k_ok} converged cases hold numbers that are not finite "
+                                       f"(case {bad[0][0]}: {bad[0][1]}): no statistics — σ is not judged to "
+                                       "cover anything")] + unconverged + weak_words
         ids = self.truth.photo_ids
         head: list[Finding] = []
         s0 = self.sigma0_test()
@@ -906,6 +1050,22 @@ class StudyResult:
             head.append(Finding("warning", f"σ0 is {r:.3g}× the a-priori value (median m0/σ0; outside its "
                                            f"{100 * s0.confidence:g} % χ² interval in {s0.outside} of {s0.cases} "
                                            f"converged cases): {cause} — σ is not judged to cover anything"))
+        # σ beyond 10³ block sizes: the observations do not determine the
+        # block, and errors of that size "covered" by σ of that size show
+        # nothing (the bound of the input σ, SIGMA_RELATIVE).
+        L = self.study.config.size
+        sd = self.eo("std")[:, :, :3]            # every converged case's σ, not an RMS that under- or overflows
+        free_pos = sd[np.isfinite(sd) & (sd > 0)]
+        largest = float(np.max(free_pos, initial=0.0))
+        smallest = float(np.min(free_pos, initial=math.inf))
+        if largest > SIGMA_RELATIVE[1] * L:
+            head.append(Finding("warning", f"σ of the station positions reach {largest:.3g} m, {largest / L:.3g}× "
+                                           f"the block's size of {L:.3g} m: the observations do not determine the "
+                                           "block — σ is not judged to cover anything"))
+        elif smallest < SIGMA_RELATIVE[0] * L:
+            head.append(Finding("warning", f"σ of the station positions go down to {smallest:.3g} m, less than "
+                                           f"{SIGMA_RELATIVE[0]:g}× the block's size of {L:.3g} m: finer than the "
+                                           "rounding of its coordinates — σ is not judged to cover anything"))
         pooled = self.coverage()
         fs = self.free_stations
         under_st: list[str] = []
@@ -943,11 +1103,7 @@ class StudyResult:
                 if over:
                     head.append(Finding("finding", f"the errors' tails are lighter than the law's: {_fractions(over)}, "
                                                    f"with σ matching the true RMS"))
-        out = head[:1]
-        if k_ok < K:
-            out.append(Finding("warning", f"{K - k_ok} of {K} cases did not converge — {_reasons(fails)}; the "
-                                          f"statistics use the {k_ok} converged cases only"))
-        out.extend(head[1:])
+        out = head[:1] + unconverged + head[1:]
         if s0.significant and not s0.gross:
             out.append(Finding("warning", f"m0/σ0 outside its {100 * s0.confidence:g} % χ² interval in {s0.outside} "
                                           f"of {s0.cases} converged cases ({s0.above} above, {s0.below} below; "

@@ -67,6 +67,10 @@ TABLE1_INTERVAL = 40.445
 ORBITAL_SPEED = 1600.0
 #: Relative timing accuracy of the exposures [s] (Helmering, cited in the seeds).
 TIMING_SIGMA = 1e-3
+#: Largest orbital speed v [m/s]: 100 km/s, faster than any orbit about a planet or moon.
+MAX_SPEED = 1e5
+#: Largest exposure interval Δt [s]: one day.
+MAX_INTERVAL = 86400.0
 #: σ_V [m/s] of the three columns of Table 1.
 TABLE1_SIGMA_V = (0.1, 0.5, 1.0)
 #: Table 1 of Wong (1974) as printed: σ of X_c = Y_c = Z_c [m] of stations 1–11
@@ -108,6 +112,14 @@ class TrackingModel:
         How the errors of different stations relate (module notes);
         ``"independent"`` is the seeds' Table 1.
 
+    Raises
+    ------
+    InputError
+        A value that is not a finite number ≥ 0; Δt = 0; v above
+        :data:`MAX_SPEED`, Δt above :data:`MAX_INTERVAL`, σ_V above the
+        orbital speed (v, or :data:`ORBITAL_SPEED` if larger), σ_t above Δt —
+        bounds that also keep every square of :meth:`covariance` finite.
+
     Notes
     -----
     Stations are addressed by ``steps``, the number of exposure intervals
@@ -126,10 +138,26 @@ class TrackingModel:
     def __post_init__(self) -> None:
         for name in ("sigma_v", "interval", "sigma_t", "speed"):
             v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise InputError(f"tracking: {name} must be finite and ≥ 0, got {v!r}")
+            try:
+                ok = (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+                      and bool(np.isfinite(float(v)) and float(v) >= 0))
+            except (TypeError, ValueError, OverflowError):  # a string, a table, an int beyond floats
+                ok = False
+            if not ok:
+                shown = (f"an integer of about {int(v.bit_length() * 0.30103) + 1} digits"
+                         if isinstance(v, int) and v.bit_length() > 200 else repr(v)[:60])
+                raise InputError(f"tracking: {name} must be finite and ≥ 0, got {shown}")
+            object.__setattr__(self, name, float(v))
         if self.interval == 0:
             raise InputError("tracking: the exposure interval must be positive")
+        # Physical bounds, which also keep every square below overflow.
+        for name, high, why in (("speed", MAX_SPEED, "faster than any orbit about a planet or moon"),
+                                ("interval", MAX_INTERVAL, "a day between exposures of one strip"),
+                                ("sigma_v", max(self.speed, ORBITAL_SPEED),
+                                 "a velocity error as large as the orbital speed is no tracking"),
+                                ("sigma_t", self.interval, "a timing error as large as the exposure interval")):
+            if getattr(self, name) > high:
+                raise InputError(f"tracking: {name} must be at most {high:g} ({why}), got {getattr(self, name):g}")
         if self.correlation not in CORRELATIONS:
             raise InputError(f"tracking: correlation must be one of {', '.join(CORRELATIONS)}, "
                              f"got {self.correlation!r}")
