@@ -445,11 +445,14 @@ def test_threed_simulate_without_a_converged_case_prints_no_nan(tmp_path, capsys
     path = threed_setup(tmp_path, ground="1e6")
     js = tmp_path / "s.json"
     rc, out, err = run(["threed-simulate", path, "--json", js], capsys)
-    assert rc == 0, err
     assert not NONFINITE.search(out), [ln for ln in out.splitlines() if NONFINITE.search(ln)]
     doc = json.loads(js.read_text(encoding="utf-8"))
     if doc["converged"] == 0:
+        # Impossible as configured: exit 2, one line, the report and JSON written.
+        assert rc == 2 and err.count("\n") == 1 and "no case converged" in err
         assert "no case converged" in out and doc["sigma0_mean"] is None
+    else:
+        assert rc == 0, err
 
 
 def test_threed_simulate_library_entry_is_checked():

@@ -48,6 +48,13 @@ def _finish(args: argparse.Namespace, report: str, json_text: str, tables: dict[
     return deliver(report, json_text, tables, out=getattr(args, "out", None), json_path=args.json, quiet=args.quiet)
 
 
+def _impossible(what: str, why: str) -> int:
+    """Exit status 2 of a simulation that is impossible as configured; its
+    report and JSON, written, say why."""
+    print(f"sapgo: error: {_one_line(what)}: {why}: impossible as configured (the report says why)", file=sys.stderr)
+    return 2
+
+
 def _cmd_threed(args: argparse.Namespace) -> int:
     from .io.threed_project import load_threed_project, run_threed_project
     from .io.report import to_json
@@ -77,7 +84,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     summary = simulation_summary(setup, sim)
     report = simulation_text_report(summary)
     tables = {"simulation_report.txt": report, "simulation_cases.csv": simulation_csv(setup, sim)}
-    return _finish(args, report, to_json(summary), tables)
+    rc = _finish(args, report, to_json(summary), tables)
+    # No case converged: the prediction is impossible as configured (the
+    # report and JSON say so), as with `sapgo simulate`.
+    if rc == 0 and "converged" not in sim.status:
+        return _impossible(args.project, "no case converged")
+    return rc
 
 
 def _cmd_surface(args: argparse.Namespace) -> int:
@@ -175,7 +187,9 @@ def _cmd_study(args: argparse.Namespace) -> int:
     rc = _finish(args, report, to_json(summary), files)
     # Every case failed (an incomplete datum, say): the study is impossible as
     # configured. Its report and JSON are written, and say why.
-    return 2 if rc == 0 and result.impossible else rc
+    if rc == 0 and result.impossible:
+        return _impossible(args.experiment, "every case failed")
+    return rc
 
 
 class _Parser(argparse.ArgumentParser):

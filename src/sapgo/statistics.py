@@ -114,21 +114,25 @@ def variance_factor_test(sigma0: float, sigma0_apriori: float, redundancy: int,
     """χ² test of the variance factor; None when the redundancy is zero."""
     if redundancy <= 0 or not np.isfinite(sigma0):
         return None
-    ratio = sigma0 / sigma0_apriori
-    t = redundancy * ratio ** 2
+    ratio = float(sigma0) / float(sigma0_apriori)
+    # NumPy arithmetic: a ratio beyond 1e154 squares to inf (p = 0) instead
+    # of raising OverflowError as Python floats do.
+    with np.errstate(over="ignore"):
+        t = float(np.float64(redundancy) * np.float64(ratio) ** 2)
     cdf = stats.chi2.cdf(t, redundancy)
     p = float(2 * min(cdf, 1 - cdf))
     low = float(np.sqrt(stats.chi2.ppf(alpha / 2, redundancy) / redundancy))
     high = float(np.sqrt(stats.chi2.ppf(1 - alpha / 2, redundancy) / redundancy))
     ok = low <= ratio <= high
+    r3 = f"{ratio:.3f}" if ratio < 1e4 else f"{ratio:.3g}"
     if ok:
-        verdict = (f"computed σ0 is consistent with the predefined one (m0/σ0 = {ratio:.3f}, "
+        verdict = (f"computed σ0 is consistent with the predefined one (m0/σ0 = {r3}, "
                    f"{100 * (1 - alpha):g} % interval [{low:.3f}, {high:.3f}], r = {redundancy})")
     elif ratio < low:
-        verdict = (f"computed σ0 is significantly smaller than predefined (m0/σ0 = {ratio:.3f} < {low:.3f}, "
+        verdict = (f"computed σ0 is significantly smaller than predefined (m0/σ0 = {r3} < {low:.3f}, "
                    f"r = {redundancy}): the stated σ are too pessimistic, and a posteriori σ rest on that estimate")
     else:
-        verdict = (f"computed σ0 is significantly larger than predefined (m0/σ0 = {ratio:.3f} > {high:.3f}, "
+        verdict = (f"computed σ0 is significantly larger than predefined (m0/σ0 = {r3} > {high:.3f}, "
                    f"r = {redundancy}): the stated σ are too optimistic, or there are blunders or a wrong model")
     return VarianceFactorTest(float(t), int(redundancy), p, low, high, bool(ok), verdict)
 
@@ -146,7 +150,7 @@ def nan_rms(a: np.ndarray) -> np.ndarray:
         return np.full(a.shape[1:], np.nan)
     finite = np.isfinite(a)
     n = finite.sum(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         return np.sqrt(np.sum(np.where(finite, a, 0.0) ** 2, axis=0) / np.where(n > 0, n, np.nan))
 
 

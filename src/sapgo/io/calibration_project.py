@@ -632,6 +632,10 @@ def simulation_text_report(summary: dict[str, Any]) -> str:
         w(f"{s['cases']} independent cases (seed {s['seed']}; case c draws from default_rng([seed, c])); "
           "iteration status: " + ", ".join(f"{k} {v}" for k, v in s["status_counts"].items()) + "\n")
         left = s["cases"] - s["status_counts"].get("converged", 0)
+        if left == s["cases"]:
+            w("NOT RELIABLE: no case converged, so there are no statistics to compare σ with true errors "
+              "(raise --max-iterations, or check the set-up)\n")
+            continue
         if left:
             w(f"WARNING: {left} case(s) did not converge and are left out of the statistics below\n")
         w(f"mean computed σ0 {s['sigma0_mean']:.4f} (predefined 1); all parameters within 3σ in "
@@ -706,7 +710,15 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         summary = simulation_summary(sims, f=RBV_FOCAL_LENGTH, field_of_view=RBV_FIELD_OF_VIEW, grid=RBV_GRID)
         report = simulation_text_report(summary)
         tables = {"simulation_report.txt": report, "simulation_cases.csv": simulation_csv(sims)}
-        return _write(args, report, to_json(summary), tables)
+        rc = _write(args, report, to_json(summary), tables)
+        # A set-up without a converged case is impossible as configured (its
+        # report says so), as with `sapgo simulate`.
+        if rc == 0 and any("converged" not in sim.status for sim in sims):
+            import sys
+            print("sapgo: error: calibrate --simulate: a set-up without a converged case: impossible as "
+                  "configured (the report says why)", file=sys.stderr)
+            return 2
+        return rc
     if args.project is None:
         raise SapgoError("give a calibration PROJECT (TOML), or --simulate")
     project = load_calibration_project(args.project)
