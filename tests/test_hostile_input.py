@@ -343,3 +343,20 @@ def test_photo_angle_of_1e308_is_not_an_angle(tmp_path, capsys):
     photos.write_text("\n".join(lines) + "\n")
     rc, _, err = run(["adjust", proj / "project.toml"], capsys)
     one_line_error(rc, err, "photos.csv:4", "field 'kappa'", "outside")
+
+
+def test_calibration_simulation_without_a_converged_case(tmp_path, capsys):
+    """Every case stopped at the iteration cap: no statistics (it printed
+    "nan %" and "+nan"), exit 2 with one line, the report written."""
+    rc, out, err = run(["calibrate", "--simulate", "--cases", "2", "--max-iterations", "2",
+                        "--out", tmp_path / "o"], capsys)
+    one_line_error(rc, err, "impossible as configured")
+    assert "nan" not in out and "NOT RELIABLE: no case converged" in out
+    assert (tmp_path / "o" / "simulation_report.txt").is_file()
+
+
+def test_sigma0_test_beyond_the_float_square():
+    """m0/σ0 above 1e154: its square overflows a Python float (OverflowError)."""
+    from sapgo.statistics import variance_factor_test
+    t = variance_factor_test(1e200, 1.0, 10)
+    assert not t.consistent and t.p_value == 0.0 and "1e+200" in t.verdict
