@@ -360,3 +360,17 @@ def test_sigma0_test_beyond_the_float_square():
     from sapgo.statistics import variance_factor_test
     t = variance_factor_test(1e200, 1.0, 10)
     assert not t.consistent and t.p_value == 0.0 and "1e+200" in t.verdict
+
+
+def test_nul_byte_in_a_table_name(tmp_path, capsys):
+    proj = copy(APOLLO, tmp_path)
+    toml = proj / "model_18-23.toml"
+    toml.write_text(toml.read_text().replace('file = "ground_control.csv"', 'file = "ground\\u0000.csv"'))
+    rc, _, err = run(["threed", toml], capsys)
+    one_line_error(rc, err, "NUL byte")
+
+
+@pytest.mark.parametrize("option", ["--out", "--json"])
+def test_empty_output_path(option, capsys):
+    rc, _, err = run(["threed", APOLLO / "model_18-23.toml", option, ""], capsys)
+    one_line_error(rc, err, f"{option} ''")

@@ -206,6 +206,9 @@ def deliver(report: str, json_text: str, tables: Mapping[str, str | bytes], *, o
     from ..errors import SapgoError
     from .files import inputs_read
     files: dict[Path, str | bytes] = {}
+    for option, value in (("--out", out), ("--json", json_path)):
+        if value is not None and (str(value) == "" or "\x00" in str(value)):
+            raise SapgoError(f"{option} {str(value)!r}: not a usable path (empty, or with a NUL byte)")
     if out:
         if Path(out).exists() and not Path(out).is_dir():
             raise SapgoError(f"cannot write into {out}: it is a file, not a directory (--out names a directory)")

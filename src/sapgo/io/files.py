@@ -51,6 +51,8 @@ def read_input(path: str | os.PathLike, what: str = "file") -> bytes:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except OSError as exc:
         raise InputError(f"cannot read {what}: {exc.strerror or exc}", file=str(path)) from None
+    except ValueError:   # a NUL byte in the name
+        raise InputError(f"cannot read {what}: the file name contains a NUL byte", file=repr(str(path))) from None
     try:
         st = os.fstat(fd)
         if stat.S_ISDIR(st.st_mode):
