@@ -374,3 +374,19 @@ def test_nul_byte_in_a_table_name(tmp_path, capsys):
 def test_empty_output_path(option, capsys):
     rc, _, err = run(["threed", APOLLO / "model_18-23.toml", option, ""], capsys)
     one_line_error(rc, err, f"{option} ''")
+
+
+def test_check_point_at_1e308(tmp_path, capsys):
+    """A check point's known X of 1e308 (found by the 30-minute fuzz run):
+    the adjustment was fine, its true error -1e308 and error/σ -inf were
+    printed under "σ reliable". Coordinates beyond 10⁷ km are refused."""
+    proj = copy(BLOCK, tmp_path)
+    points = proj / "points.csv"
+    lines = points.read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ",check," in ln)
+    cells = lines[k].split(",")
+    cells[2] = "1e308"
+    lines[k] = ",".join(cells)
+    points.write_text("\n".join(lines) + "\n")
+    rc, _, err = run(["adjust", proj / "project.toml"], capsys)
+    one_line_error(rc, err, f"points.csv:{k + 1}", "field 'X'", "outside")

@@ -88,7 +88,7 @@ from ..bundle import (ANGLE_KINDS, SURFACE_KINDS, AttitudePriors, BlockInput, Bu
                       Point, Ranges, StationPriors, SurfaceObservations, adjust)
 from ..bundle._input import CONTROL_ROLES, EO_COMPONENTS, ROLES
 from ..errors import DatumError, InputError
-from .tables import Table, read_table
+from .tables import COORDINATE_LIMIT, Table, read_table
 from .manifest import check_keys as _check_keys
 from .manifest import number as _number
 from .manifest import adjustment_options, read_toml, sigmas
@@ -280,9 +280,7 @@ def _read_photos(doc: dict, path: Path, cams: list[Camera], fg: float, fa: float
     # An angle beyond two turns is no attitude but a unit or column mistake
     # (and one of 1e308 rad has no meaningful sine).
     turns = 4 * np.pi / fa
-    eo = np.hstack([t.numbers(EO_COMPONENTS[:3]), t.numbers(EO_COMPONENTS[3:], bounds=(-turns, turns))])
-    eo[:, :3] *= fg
-    eo[:, 3:] *= fa
+    eo = np.hstack([t.coordinates(EO_COMPONENTS[:3], fg), t.numbers(EO_COMPONENTS[3:], bounds=(-turns, turns)) * fa])
     fixed_all = sec.get("fixed", [])
     if not isinstance(fixed_all, list) or not all(isinstance(x, (str, int)) and not isinstance(x, bool)
                                                   for x in fixed_all):
@@ -352,7 +350,7 @@ def _read_points(doc: dict, path: Path, fg: float) -> tuple[Table, list[Point], 
                     f" (a {role} control point needs its known {', '.join('XYZ'[k] for k in known)})"
                     if role in ("horizontal", "vertical") else ""))
         cols = tuple(c for c, text in zip(("X", "Y", "Z"), cells) if text != "")
-        xyz[i, ["XYZ".index(c) for c in cols]] = _row_numbers(t, i, cols)
+        xyz[i, ["XYZ".index(c) for c in cols]] = _row_numbers(t, i, cols, COORDINATE_LIMIT / fg)
     xyz *= fg
     chk = [i for i, r in enumerate(roles) if r == "check"]
     why = "give the control σ (sigma = [sX, sY, sZ] in [points], or columns {}) or fixed = true"
@@ -378,7 +376,7 @@ def _read_points(doc: dict, path: Path, fg: float) -> tuple[Table, list[Point], 
     return t, points, {pid: i for i, pid in enumerate(ids)}
 
 
-def _row_numbers(t: Table, i: int, cols: tuple[str, ...]) -> np.ndarray:
+def _row_numbers(t: Table, i: int, cols: tuple[str, ...], limit: float = np.inf) -> np.ndarray:
     out = np.empty(len(cols))
     for j, c in enumerate(cols):
         text = t.rows[i][c]
@@ -388,6 +386,9 @@ def _row_numbers(t: Table, i: int, cols: tuple[str, ...]) -> np.ndarray:
             raise t.error(i, c, f"'{text}' is not a number") from None
         if not np.isfinite(v):
             raise t.error(i, c, f"'{text}' is not a finite number")
+        if abs(v) > limit:
+            raise t.error(i, c, f"{text} is outside [{-limit:g}, {limit:g}] (more than 10⁷ km: a unit or "
+                          "column mistake?)")
         out[j] = v
     return out
 
@@ -400,7 +401,7 @@ def _read_check_table(doc: dict, path: Path, fg: float, points: list[Point], pt_
     _check_keys(sec, {"file", "sigma"}, path, "check_points")
     t = _table(sec, path, "check_points", ("point", "X", "Y", "Z"), _SIG3 + _COR3)
     ids = t.ids("point")
-    xyz = t.numbers(("X", "Y", "Z")) * fg
+    xyz = t.coordinates(("X", "Y", "Z"), fg)
     cov = _row_covariances(t, list(range(len(t))), ("sX", "sY", "sZ"), ("rXY", "rXZ", "rYZ"),
                            _sigmas(sec.get("sigma"), 3, path, "check_points.sigma"), fg)
     for i, pid in enumerate(ids):
@@ -482,7 +483,8 @@ def load_bundle_project(path: str | Path) -> BundleProject:
                 raise t.error(i, "photo", f"photo '{ph}' is given twice (first on line {first[ph]})")
             first[ph] = t.lines[i]
             phs.append(ph)
-        vals = t.numbers(cols) * fv
+        vals = (t.coordinates(cols, fv) if name == "station_positions" else
+                t.numbers(cols, bounds=(-4 * np.pi / fv, 4 * np.pi / fv)) * fv)
         cov = _row_covariances(t, list(range(len(t))), sig_cols, corr_cols,
                                _sigmas(sec.get("sigma"), 3, path, f"{name}.sigma"), fsig,
                                fallback=f"give the σ (sigma = [...] in [{name}], or columns {', '.join(sig_cols)})")

@@ -14,6 +14,11 @@ import numpy as np
 from ..errors import InputError
 from .files import read_input
 
+#: Largest coordinate magnitude read from a table [m]: 10⁷ km, beyond the
+#: Moon's distance by far; a larger one is a unit or column mistake, and one
+#: near 1e308 overflows every difference taken with it.
+COORDINATE_LIMIT = 1e10
+
 
 @dataclass
 class Table:
@@ -93,6 +98,12 @@ class Table:
                     raise self.error(i, col, f"{text} is outside [{bounds[0]}, {bounds[1]}]")
                 out[i, j] = v
         return out
+
+    def coordinates(self, columns: Sequence[str], factor: float) -> np.ndarray:
+        """Coordinate columns [SI]: :meth:`numbers` in the declared unit
+        (``factor`` metres per unit), each within ±:data:`COORDINATE_LIMIT`."""
+        lim = COORDINATE_LIMIT / factor
+        return self.numbers(columns, bounds=(-lim, lim)) * factor
 
     def covariances(self, sigma_cols: Sequence[str], corr_cols: Sequence[str],
                     default_sigma: Sequence[float] | None, scale: float = 1.0) -> np.ndarray:

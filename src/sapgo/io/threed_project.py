@@ -117,7 +117,7 @@ def _read_ground(gsec: dict, path: Path, fg: float) -> tuple[Table, list[str], n
     gt = read_table(path.parent / gsec["file"], required=("point", "X", "Y", "Z"),
                     optional=("sX", "sY", "sZ", "rXY", "rXZ", "rYZ"), what="ground table")
     g_ids = gt.ids("point")
-    g_xyz = gt.numbers(("X", "Y", "Z")) * fg
+    g_xyz = gt.coordinates(("X", "Y", "Z"), fg)
     return gt, g_ids, g_xyz, _ground_cov(gsec, path, fg, gt)
 
 
@@ -213,7 +213,7 @@ def load_threed_project(path: str | Path) -> ThreedProject:
     gt, g_ids, g_xyz, g_cov = _read_ground(gsec, path, fg)
     m_ids = mt.ids("point")
     g_pos = {i: k for k, i in enumerate(g_ids)}
-    m_xyz = mt.numbers(("x", "y", "z")) * fm
+    m_xyz = mt.coordinates(("x", "y", "z"), fm)
     m_sigma = _sigma3(msec.get("sigma"), path, "model.sigma")
     m_cov = mt.covariances(("sx", "sy", "sz"), ("rxy", "rxz", "ryz"), m_sigma, scale=fm)
     as_check = msec.get("check", [])
