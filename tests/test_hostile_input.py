@@ -151,8 +151,8 @@ def test_pass_point_at_1e308(tmp_path, capsys):
     lines[-1] = ",".join(lines[-1].split(",")[:2] + ["1e308", "0", "0"])
     model.write_text("\n".join(lines) + "\n")
     rc, _, err = run(["threed", proj / "model_18-23.toml", "--json", tmp_path / "r.json"], capsys)
-    one_line_error(rc, err, "model_18-23.toml")
-    assert "not finite" in err and not (tmp_path / "r.json").exists()
+    one_line_error(rc, err, "model_18-23.csv:", "field 'x'", "outside")
+    assert not (tmp_path / "r.json").exists()
 
 
 def test_lower_case_sigma_columns_in_a_ground_table(tmp_path, capsys):
@@ -390,3 +390,15 @@ def test_check_point_at_1e308(tmp_path, capsys):
     points.write_text("\n".join(lines) + "\n")
     rc, _, err = run(["adjust", proj / "project.toml"], capsys)
     one_line_error(rc, err, f"points.csv:{k + 1}", "field 'X'", "outside")
+
+
+def test_threed_api_refuses_non_finite_transformed_points():
+    """Through the Python API (no table bound): a pass point at 1e308 is a
+    numerical failure naming the point, not inf coordinates."""
+    from sapgo.errors import NumericalError
+    from sapgo.threed import threed
+    ground = np.array([[0.0, 0.0, 0.0], [1000.0, 0.0, 10.0], [0.0, 1000.0, -5.0], [1000.0, 1000.0, 3.0]])
+    model = ground * 1e-3
+    with pytest.raises(NumericalError, match="far"):
+        threed(model, ground, model_cov=np.array([1e-5] * 3), ground_cov=np.array([0.1] * 3),
+               points=np.array([[1e308, 0.0, 0.0]]), points_ids=["far"])

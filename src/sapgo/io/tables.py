@@ -95,7 +95,7 @@ class Table:
                 if positive and not v > 0:
                     raise self.error(i, col, f"{text} is not > 0 (a standard error must be positive)")
                 if bounds is not None and not (bounds[0] <= v <= bounds[1]):
-                    raise self.error(i, col, f"{text} is outside [{bounds[0]}, {bounds[1]}]")
+                    raise self.error(i, col, f"{text} is outside [{bounds[0]:g}, {bounds[1]:g}]")
                 out[i, j] = v
         return out
 
