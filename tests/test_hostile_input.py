@@ -402,3 +402,11 @@ def test_threed_api_refuses_non_finite_transformed_points():
     with pytest.raises(NumericalError, match="far"):
         threed(model, ground, model_cov=np.array([1e-5] * 3), ground_cov=np.array([0.1] * 3),
                points=np.array([[1e308, 0.0, 0.0]]), points_ids=["far"])
+
+
+def test_json_of_arrays_holding_nan():
+    """A diverged THREED under `slope` (ground Z scaled by 10⁶, found by the
+    fuzz run) put NaN inside an array of its summary: to_json raised."""
+    from sapgo.io.report import to_json
+    doc = json.loads(to_json({"a": np.array([[1.0, np.nan], [np.inf, 2.0]]), "b": [np.float64("nan")]}))
+    assert doc == {"a": [[1.0, None], [None, 2.0]], "b": [None]}

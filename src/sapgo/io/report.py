@@ -47,6 +47,8 @@ def _plain(obj: Any) -> Any:
 def _finite(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        obj = obj.tolist()
     if isinstance(obj, (list, tuple)):
         return [_finite(v) for v in obj]
     if isinstance(obj, (float, np.floating)) and not np.isfinite(obj):
