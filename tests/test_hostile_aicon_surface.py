@@ -506,7 +506,11 @@ def test_surface_absurd_default_sigma(tmp_path, capsys, sigma):
     pts = tmp_path / "p.csv"
     pts.write_text("point,X,Y,Z\n1,0,0,0\n2,100,0,0\n3,0,100,0\n")
     rc, _, err = run(["surface", str(pts), "--sigma", *sigma], capsys)
-    assert_one_line_error(rc, err, "", field="--sigma")
+    # nan and negative values stop at the option's type, the others at the σ bounds.
+    if "argument --sigma" in err:
+        assert_one_line_error(rc, err, "")
+    else:
+        assert_one_line_error(rc, err, "", field="--sigma")
 
 
 def test_surface_coincident_points(tmp_path, capsys):
