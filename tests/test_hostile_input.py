@@ -155,23 +155,19 @@ def test_pass_point_at_1e308(tmp_path, capsys):
     assert not (tmp_path / "r.json").exists()
 
 
-def test_lower_case_sigma_columns_in_a_ground_table(tmp_path, capsys):
-    """sx, sy, sz in a ground table (whose columns are sX, sY, sZ) were ignored."""
+@pytest.mark.parametrize("extra, cells, says", [
+    # sx, sy, sz in a ground table (whose columns are sX, sY, sZ) were ignored.
+    (",sx,sy,sz", ",1,1,1", ("field 'sx'", "did you mean 'sX'")),
+    # Z twice: the last one won.
+    (",Z", ",1", ("duplicate column 'Z'",)),
+])
+def test_ground_table_columns(tmp_path, capsys, extra, cells, says):
     proj = copy(APOLLO, tmp_path)
     g = proj / "ground_control.csv"
     lines = g.read_text().splitlines()
-    g.write_text("\n".join([lines[0] + ",sx,sy,sz"] + [ln + ",1,1,1" for ln in lines[1:]]) + "\n")
+    g.write_text("\n".join([lines[0] + extra] + [ln + cells for ln in lines[1:]]) + "\n")
     rc, _, err = run(["threed", proj / "model_18-23.toml"], capsys)
-    one_line_error(rc, err, "ground_control.csv:1", "field 'sx'", "did you mean 'sX'")
-
-
-def test_duplicate_column(tmp_path, capsys):
-    proj = copy(APOLLO, tmp_path)
-    g = proj / "ground_control.csv"
-    lines = g.read_text().splitlines()
-    g.write_text("\n".join([lines[0] + ",Z"] + [ln + ",1" for ln in lines[1:]]) + "\n")
-    rc, _, err = run(["threed", proj / "model_18-23.toml"], capsys)
-    one_line_error(rc, err, "ground_control.csv:1", "duplicate column 'Z'")
+    one_line_error(rc, err, "ground_control.csv:1", *says)
 
 
 def test_quoted_cell_with_a_newline_is_shown_on_one_line(tmp_path, capsys):
