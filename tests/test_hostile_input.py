@@ -406,3 +406,14 @@ def test_json_of_arrays_holding_nan():
     from sapgo.io.report import to_json
     doc = json.loads(to_json({"a": np.array([[1.0, np.nan], [np.inf, 2.0]]), "b": [np.float64("nan")]}))
     assert doc == {"a": [[1.0, None], [None, 2.0]], "b": [None]}
+
+
+def test_simulated_rotation_of_1e308(tmp_path, capsys):
+    """`rotation = [1e308, 0, 0]` in a threed-simulate set-up was accepted."""
+    src = ROOT / "examples/threed-simulation/wong1975_case1.toml"
+    bad = tmp_path / "rot.toml"
+    bad.write_text(src.read_text().replace("rotation = [0.0, 0.0, 0.0]", "rotation = [1e308, 0.0, 0.0]"))
+    rc, _, err = run(["threed-simulate", bad, "--cases", "2"], capsys)
+    one_line_error(rc, err, "rot.toml", "simulation.rotation", "more than two turns")
+    rc, _, err = run(["threed-simulate", src, "--cases", "2", "--rotation", "1e308", "0", "0"], capsys)
+    one_line_error(rc, err, "--rotation", "outside [-720, 720]")

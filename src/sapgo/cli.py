@@ -38,7 +38,7 @@ from typing import Sequence
 
 from . import __version__
 from .errors import InputError, SapgoError
-from .io.options import case_count, finite_float, int_range, positive_float, seed
+from .io.options import case_count, float_range, int_range, positive_float, seed
 from .io.stopping import add_stopping_arguments, stopping_overrides
 
 
@@ -225,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=seed, help="random seed; case c uses default_rng([seed, c]) (default: the set-up's, or 0)")
     s.add_argument("--scale", type=positive_float, help="true model scale, model units per ground unit "
                    "(default: the set-up's, or that of the project's data)")
-    s.add_argument("--rotation", type=finite_float, nargs=3, metavar=("OMEGA", "PHI", "KAPPA"),
+    s.add_argument("--rotation", type=float_range(-720.0, 720.0, name="degrees"), nargs=3, metavar=("OMEGA", "PHI", "KAPPA"),
                    help="true rotation in degrees (default: the set-up's, or 0 0 0)")
     s.add_argument("--out", metavar="DIR", help="write simulation_report.txt and simulation_cases.csv into DIR")
     s.add_argument("--json", metavar="PATH", help="write the summary as JSON")

@@ -209,6 +209,9 @@ def load_threed_simulation(path: str | Path) -> ThreedSimulationSetup:
         raise InputError(f"the true scale is {scale:.4g} model metres per ground metre; it must lie between "
                          f"{SCALE_RANGE[0]:g} and {SCALE_RANGE[1]:g}", file=str(path), field="simulation.scale")
     rotation = _vector(sim.get("rotation", [0.0, 0.0, 0.0]), 3, path, "simulation.rotation") * fa
+    if np.max(np.abs(rotation)) > 4 * np.pi:
+        raise InputError(f"{short([float(x) for x in rotation / fa])}: an angle of more than two turns is no "
+                         "angle (check the unit)", file=str(path), field="simulation.rotation")
     translation = (_vector(sim["translation"], 3, path, "simulation.translation") * fg
                    if "translation" in sim else None)
     if translation is not None and not np.all(np.abs(translation) <= MAX_COORDINATE):

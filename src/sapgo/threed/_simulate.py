@@ -151,6 +151,9 @@ def simulate(ground: np.ndarray, *, ground_cov: np.ndarray | None, model_cov: np
     rot = np.asarray(rotation, dtype=float)
     if rot.shape != (3,) or not np.all(np.isfinite(rot)):
         raise InputError("threed simulation: the rotation must be three finite angles")
+    if np.max(np.abs(rot)) > 4 * np.pi:
+        raise InputError("threed simulation: a rotation angle of more than two turns is no angle (check the unit)",
+                         field="rotation")
     if isinstance(scale, bool) or not np.isfinite(scale) or not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
         raise InputError(f"threed simulation: the true scale must lie between {SCALE_RANGE[0]:g} and "
                          f"{SCALE_RANGE[1]:g} (model metres per ground metre), got {scale!r}")
