@@ -417,3 +417,18 @@ def test_simulated_rotation_of_1e308(tmp_path, capsys):
     one_line_error(rc, err, "rot.toml", "simulation.rotation", "more than two turns")
     rc, _, err = run(["threed-simulate", src, "--cases", "2", "--rotation", "1e308", "0", "0"], capsys)
     one_line_error(rc, err, "--rotation", "outside [-720, 720]")
+
+
+def test_reseau_coordinate_of_1e308(tmp_path, capsys):
+    """An image coordinate of 1e308 was reported as "all reseau points lie on
+    one line"; image coordinates beyond 1 m are refused, naming the cell."""
+    proj = copy(CALIBRATION, tmp_path)
+    table = proj / "reseau.csv"
+    lines = table.read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln and ln[0].isdigit())
+    cells = lines[k].split(",")
+    cells[1] = "1e308"
+    lines[k] = ",".join(cells)
+    table.write_text("\n".join(lines) + "\n")
+    rc, _, err = run(["calibrate", proj / "project.toml"], capsys)
+    one_line_error(rc, err, f"reseau.csv:{k + 1}", "field 'x'", "outside")

@@ -88,7 +88,7 @@ from ..bundle import (ANGLE_KINDS, SURFACE_KINDS, AttitudePriors, BlockInput, Bu
                       Point, Ranges, StationPriors, SurfaceObservations, adjust)
 from ..bundle._input import CONTROL_ROLES, EO_COMPONENTS, ROLES
 from ..errors import DatumError, InputError
-from .tables import COORDINATE_LIMIT, Table, read_table
+from .tables import COORDINATE_LIMIT, IMAGE_LIMIT, Table, read_table
 from .manifest import check_keys as _check_keys
 from .manifest import number as _number
 from .manifest import adjustment_options, read_toml, sigmas
@@ -457,7 +457,7 @@ def load_bundle_project(path: str | Path) -> BundleProject:
         seen[ph, pt] = it.lines[i]
         o_ph.append(ph)
         o_pt.append(pt)
-    xy = it.numbers(("x", "y")) * fi
+    xy = it.coordinates(("x", "y"), fi, IMAGE_LIMIT)
     icov = _row_covariances(it, list(range(len(it))), ("sx", "sy"), ("rxy",), isig, fs,
                             fallback="give the image σ (sigma = [sx, sy] in [image_coordinates], or columns sx, sy)")
     observed = set(o_ph)

@@ -62,7 +62,7 @@ from ..errors import InputError, SapgoError
 from ..geometry import arcsec_to_rad, format_dms, rad_to_arcsec
 from .manifest import adjustment_options, check_keys, number, read_toml, section, short, sigmas, unit
 from .report import csv_table, to_json, verdict_lines
-from .tables import Table, read_table
+from .tables import IMAGE_LIMIT, Table, read_table
 from .units import ANGLE, DeclaredUnits, angle_factor, length_factor
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -317,7 +317,7 @@ def load_calibration_project(path: str | Path) -> CalibrationProject:
     ids = t.ids("id")
     fi = length_factor(units["image"])
     fa = None if units["angles"] == "dms" else angle_factor(units["angles"])
-    xy = t.numbers(("x", "y")) * fi
+    xy = t.coordinates(("x", "y"), fi, IMAGE_LIMIT)
     ang = _angles(t, fa)
     xy_cov = _diag_cov(t, ("sx", "sy"), sigmas(sec.get("sigma"), 2, path, "reseau.sigma"),
                        length_factor(units["image_sigma"]), "reseau coordinates")

@@ -18,6 +18,8 @@ from .files import read_input
 #: Moon's distance by far; a larger one is a unit or column mistake, and one
 #: near 1e308 overflows every difference taken with it.
 COORDINATE_LIMIT = 1e10
+#: Largest image coordinate [m]: the largest film format is 0.23 m.
+IMAGE_LIMIT = 1.0
 
 
 @dataclass
@@ -99,10 +101,11 @@ class Table:
                 out[i, j] = v
         return out
 
-    def coordinates(self, columns: Sequence[str], factor: float) -> np.ndarray:
+    def coordinates(self, columns: Sequence[str], factor: float, limit: float = COORDINATE_LIMIT) -> np.ndarray:
         """Coordinate columns [SI]: :meth:`numbers` in the declared unit
-        (``factor`` metres per unit), each within ±:data:`COORDINATE_LIMIT`."""
-        lim = COORDINATE_LIMIT / factor
+        (``factor`` metres per unit), each within ±``limit`` metres
+        (:data:`COORDINATE_LIMIT`; :data:`IMAGE_LIMIT` for image coordinates)."""
+        lim = limit / factor
         return self.numbers(columns, bounds=(-lim, lim)) * factor
 
     def covariances(self, sigma_cols: Sequence[str], corr_cols: Sequence[str],
