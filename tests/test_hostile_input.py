@@ -58,6 +58,18 @@ def shift_table(path: Path, columns: tuple[str, ...], offset: float) -> None:
         w.writerows(rows)
 
 
+def set_cell(path: Path, row: "Callable[[str], bool]", column: int, value: str) -> int:
+    """Set cell ``column`` of the first line for which ``row`` holds; returns
+    that line's index (its line number less one)."""
+    lines = path.read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if row(ln))
+    cells = lines[k].split(",")
+    cells[column] = value
+    lines[k] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    return k
+
+
 # ---------------------------------------------------------------------------
 # options
 
@@ -377,13 +389,7 @@ def test_check_point_at_1e308(tmp_path, capsys):
     the adjustment was fine, its true error -1e308 and error/σ -inf were
     printed under "σ reliable". Coordinates beyond 10⁷ km are refused."""
     proj = copy(BLOCK, tmp_path)
-    points = proj / "points.csv"
-    lines = points.read_text().splitlines()
-    k = next(i for i, ln in enumerate(lines) if ",check," in ln)
-    cells = lines[k].split(",")
-    cells[2] = "1e308"
-    lines[k] = ",".join(cells)
-    points.write_text("\n".join(lines) + "\n")
+    k = set_cell(proj / "points.csv", lambda ln: ",check," in ln, 2, "1e308")
     rc, _, err = run(["adjust", proj / "project.toml"], capsys)
     one_line_error(rc, err, f"points.csv:{k + 1}", "field 'X'", "outside")
 
@@ -423,12 +429,6 @@ def test_reseau_coordinate_of_1e308(tmp_path, capsys):
     """An image coordinate of 1e308 was reported as "all reseau points lie on
     one line"; image coordinates beyond 1 m are refused, naming the cell."""
     proj = copy(CALIBRATION, tmp_path)
-    table = proj / "reseau.csv"
-    lines = table.read_text().splitlines()
-    k = next(i for i, ln in enumerate(lines) if ln and ln[0].isdigit())
-    cells = lines[k].split(",")
-    cells[1] = "1e308"
-    lines[k] = ",".join(cells)
-    table.write_text("\n".join(lines) + "\n")
+    k = set_cell(proj / "reseau.csv", lambda ln: ln[:1].isdigit(), 1, "1e308")
     rc, _, err = run(["calibrate", proj / "project.toml"], capsys)
     one_line_error(rc, err, f"reseau.csv:{k + 1}", "field 'x'", "outside")
