@@ -200,7 +200,3 @@ class SimulatedCases:
         ok = self.converged
         return {p: coverage(self.true_errors[ok, k], s[ok, k], confidence=confidence, dof=dof)
                 for k, p in enumerate(self.parameter_names) if np.any(s[:, k] > 0)}
-
-
-# Outlier tests live with the engine (they need its covariance providers).
-from .lsq._outliers import OutlierTest, normal_test_value, outlier_test, tau_test_value  # noqa: E402,F401
