@@ -890,3 +890,41 @@ def test_check_group_jacobian():
 
     # relative error of that column: 0.1·max|b_1| / (1.1·max|b_1|)
     assert check_group_jacobian(wrong, a, b) == pytest.approx(0.1 / 1.1, rel=1e-6)
+
+
+def _distance_network(drop=None):
+    from sapgo.lsq import Problem
+    from sapgo.observations import horizontal_distance_group
+    pts = np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0], [60.0, 70.0]])
+    frm = np.array([0, 0, 1, 2, 0, 1, 2])
+    to = np.array([3, 1, 3, 3, 2, 2, 1])
+    obs = np.hypot(*(pts[to] - pts[frm]).T) + np.array([0.003, -0.002, 0.001, 0.004, -0.001, 0.002, -0.003])
+    keep = np.ones(frm.size, bool)
+    if drop is not None:
+        keep[drop] = False
+    p = Problem()
+    fixed = np.array([[True, True], [False, True], [False, False], [False, False]])
+    p.add_parameters("points", pts + 0.5 * ~fixed, components=("x", "y"), fixed=fixed)
+    p.add_observations(horizontal_distance_group(frm[keep], to[keep], obs[keep], 0.002, name="d"))
+    return p
+
+
+def test_group_subset_and_scaled_equal_a_rebuilt_problem():
+    from sapgo.lsq import solve
+    full = _distance_network()
+    vals = {k: ps.values.copy() for k, ps in full.parameter_sets.items()}
+    keep = np.ones(7, bool)
+    keep[4] = False
+    sub = solve(full.copy([full.groups[0].subset(keep, vals)]))
+    ref = solve(_distance_network(drop=4))
+    np.testing.assert_allclose(sub.x, ref.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sub.N_inv, ref.N_inv, rtol=1e-12)
+    assert sub.redundancy == ref.redundancy == 1
+    # A variance factor f leaves x alone, multiplies N⁻¹ by f and divides m0 by √f.
+    sc = solve(full.copy([full.groups[0].scaled(4.0)]))
+    base = solve(full)
+    np.testing.assert_allclose(sc.x, base.x, atol=1e-12)
+    np.testing.assert_allclose(sc.N_inv, 4.0 * base.N_inv, rtol=1e-10)
+    assert sc.sigma0 == pytest.approx(base.sigma0 / 2.0, rel=1e-12)
+    # The copy is independent: solving it left the original's values alone.
+    np.testing.assert_array_equal(full.parameter_sets["points"].values, _distance_network().parameter_sets["points"].values)

@@ -117,6 +117,48 @@ class ObservationGroup:
         assert self._whitener is not None
         return self._whitener
 
+    def scaled(self, factor: float) -> "ObservationGroup":
+        """The same group with every covariance multiplied by ``factor`` (> 0):
+        a variance component, σ scaled by ``√factor``."""
+        if not (np.isfinite(factor) and factor > 0):
+            raise ValueError(f"{self.name}: a covariance factor must be positive and finite, got {factor!r}")
+        g = ObservationGroup.__new__(ObservationGroup)
+        g.__dict__.update(self.__dict__)
+        g.covariance = self.covariance * factor
+        g._whitener = self.whitener / np.sqrt(factor)
+        return g
+
+    def subset(self, keep: np.ndarray, values: "dict[str, np.ndarray]") -> "ObservationGroup":
+        """The group without some members (``keep``: boolean mask or indices).
+
+        Models may hold per-member data (instrument heights, image ids), so
+        the subset's model evaluates the original one on all members — the
+        dropped ones at their blocks' ``values`` (parameter set name → block
+        values, e.g. the adjusted ones) — and returns the kept rows: exact for
+        the kept members whatever the dropped ones' blocks are.
+        """
+        n = self.observed.shape[0]
+        keep = np.asarray(keep)
+        mask = keep.reshape(n).astype(bool) if keep.dtype == bool else np.isin(np.arange(n), keep)
+        if mask.all():
+            return self
+        rows = np.flatnonzero(mask)
+        original = self.model
+        frozen = [np.array(values[s][idx], dtype=float) for s, idx in self.uses]
+
+        def model(*gathered: np.ndarray):
+            full = []
+            for f, x in zip(frozen, gathered):
+                f = f.copy()
+                f[rows] = x
+                full.append(f)
+            pred, jacs = original(*full)
+            return np.asarray(pred)[rows], [np.asarray(j)[rows] for j in jacs]
+
+        return ObservationGroup(name=self.name, observed=self.observed[rows], covariance=self.covariance[rows],
+                                uses=[(s, idx[rows]) for s, idx in self.uses], model=model,
+                                ids=[self.ids[i] for i in rows], components=self.components)
+
 
 def whitener(cov: np.ndarray, what: str = "covariance", ids: Sequence[str] | None = None) -> np.ndarray:
     """Inverse Cholesky factors of a stack of covariance matrices.
@@ -313,6 +355,20 @@ class Problem:
     def n_constraints(self) -> int:
         """Number of datum constraints (0 without inner constraints)."""
         return 0 if self.datum is None else self.datum.n_constraints
+
+    def copy(self, groups: Sequence[ObservationGroup] | None = None) -> "Problem":
+        """An independent copy (own parameter values) with the same datum and
+        elimination, and ``groups`` instead of this problem's if given (e.g.
+        :meth:`ObservationGroup.scaled` or :meth:`ObservationGroup.subset`
+        of them). Solving the copy leaves this problem untouched."""
+        p = Problem(self.sigma0)
+        for name, ps in self.parameter_sets.items():
+            p.parameter_sets[name] = ParameterSet(ps.name, ps.values.copy(), list(ps.ids), ps.components,
+                                                  ps.fixed.copy())
+        p.eliminated, p.datum = self.eliminated, self.datum
+        for g in (self.groups if groups is None else groups):
+            p.add_observations(g)
+        return p
 
     # -- the unknown vector -------------------------------------------------
     def unknown_index(self) -> dict[str, np.ndarray]:
