@@ -922,9 +922,9 @@ def test_group_subset_and_scaled_equal_a_rebuilt_problem():
     assert sub.redundancy == ref.redundancy == 1
     # A variance factor f leaves x alone, multiplies N⁻¹ by f and divides m0 by √f.
     sc = solve(full.copy([full.groups[0].scaled(4.0)]))
+    # The copies are independent: solving them left the original's values alone.
+    np.testing.assert_array_equal(full.parameter_sets["points"].values, _distance_network().parameter_sets["points"].values)
     base = solve(full)
     np.testing.assert_allclose(sc.x, base.x, atol=1e-12)
     np.testing.assert_allclose(sc.N_inv, 4.0 * base.N_inv, rtol=1e-10)
     assert sc.sigma0 == pytest.approx(base.sigma0 / 2.0, rel=1e-12)
-    # The copy is independent: solving it left the original's values alone.
-    np.testing.assert_array_equal(full.parameter_sets["points"].values, _distance_network().parameter_sets["points"].values)
