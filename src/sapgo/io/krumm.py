@@ -146,6 +146,26 @@ class KrummObservation:
     to_dh: float = 0.0
 
 
+@dataclass(frozen=True)
+class KrummCluster:
+    """Correlated observations (GNU Gama's ``<cov-mat>`` of a cluster).
+
+    Attributes
+    ----------
+    members : tuple of int
+        Indices into :attr:`KrummNetwork.observations`.
+    covariance : ndarray, shape (k, k)
+        Their joint covariance in SI units squared (m², rad²); its diagonal
+        equals the members' ``sigma ** 2``.
+    line : int
+        Line of the file where the cluster starts.
+    """
+
+    members: tuple[int, ...]
+    covariance: np.ndarray
+    line: int = 0
+
+
 @dataclass
 class KrummNetwork:
     """A Krumm-format network file, read and converted to SI units.
@@ -173,6 +193,14 @@ class KrummNetwork:
         ``[ApproximateOrientation]`` [rad].
     datum_line : int or None
         Line of the ``[Datum]`` header.
+    clusters : list of KrummCluster
+        Groups of correlated observations (GNSS baselines, correlated
+        distances, observed coordinates of a weighted datum); observations in
+        no cluster are uncorrelated.
+    conditions : list
+        Restrictions (conditions between unknowns), in the order of the file.
+    extra_unknowns : list
+        Additional unknowns (e.g. scale and additive constant of distances).
     """
 
     path: str
@@ -188,6 +216,9 @@ class KrummNetwork:
     observations: list[KrummObservation] = field(default_factory=list)
     orientations: dict[str, float] = field(default_factory=dict)
     datum_line: int | None = None
+    clusters: list[KrummCluster] = field(default_factory=list)
+    conditions: list = field(default_factory=list)
+    extra_unknowns: list = field(default_factory=list)
 
     @property
     def components(self) -> tuple[str, ...]:
