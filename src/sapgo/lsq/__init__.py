@@ -8,6 +8,7 @@ says whether those σ may be trusted; :func:`outlier_test` gives redundancy
 numbers, standardized residuals and data snooping for every observation.
 """
 
+from ._conditions import Condition
 from ._derivatives import check_group_jacobian, complex_step_jacobian, numerical_jacobian
 from ._problem import Model, ObservationGroup, ParameterSet, Problem, whitener
 from ._outliers import OutlierTest, outlier_test
@@ -15,7 +16,7 @@ from ._solver import SCALES, STOP_RULES, Iteration, LeastSquaresResult, Scale, S
 from ._verdict import CONDITION_LIMIT, Reason, Verdict, verdict
 
 __all__ = [
-    "Iteration", "LeastSquaresResult", "Model", "ObservationGroup", "OutlierTest", "ParameterSet", "Problem",
+    "Condition", "Iteration", "LeastSquaresResult", "Model", "ObservationGroup", "OutlierTest", "ParameterSet", "Problem",
     "CONDITION_LIMIT", "Reason", "SCALES", "STOP_RULES", "Scale", "Stop", "Verdict", "check_group_jacobian", "complex_step_jacobian", "numerical_jacobian",
     "outlier_test", "solve", "verdict", "whitener",
 ]

@@ -188,7 +188,8 @@ def make_inner_constraints(problem: "Problem", set_name: str, *, components: Seq
 
 
 class ConstrainedDenseSystem(DenseSystem):
-    """:class:`~sapgo.lsq._linear.DenseSystem` under inner constraints.
+    """:class:`~sapgo.lsq._linear.DenseSystem` under inner constraints and/or
+    hard conditions (:mod:`._conditions`, further rows of ``Gᵀ``).
 
     The correction is ``Δ = D (δ_p + Z z)`` (see the module text); the SVD is
     that of ``J D Z``, and ``Vt`` is stored as ``V_zᵀ Zᵀ`` so that the inherited
@@ -196,8 +197,8 @@ class ConstrainedDenseSystem(DenseSystem):
 
     Built strictly, it checks that the constraints are exactly the datum
     defect: the equilibrated Jacobian must have as many negligible singular
-    values (below ``rcond`` times the largest) as there are constraints, and
-    ``J D Z`` none.
+    values (below ``rcond`` times the largest) as there are datum constraints,
+    and ``J D Z`` none.
     """
 
     def __init__(self, problem: "Problem", labels: list[str], rcond: float, strict: bool = True) -> None:
@@ -205,18 +206,42 @@ class ConstrainedDenseSystem(DenseSystem):
             return
         J = self.J
         datum = problem.datum
-        assert datum is not None
+        conditions = problem.conditions
+        assert datum is not None or conditions
         n, p = J.shape
         JD = J * self.D
-        G, c = datum.matrix(problem)
-        Gt = G * self.D[:, None]
+        if datum is not None:
+            G, c = datum.matrix(problem)
+            Gt = G * self.D[:, None]
+        else:
+            Gt, c = np.zeros((p, 0)), np.zeros(0)
+        d_datum = Gt.shape[1]
+        if conditions:
+            # Conditions (restrictions) are further rows of the same constraint
+            # system; each is scaled to a unit column in the equilibrated
+            # unknowns, which leaves the condition itself unchanged.
+            index = problem.unknown_index()
+            rows = [cond.row(problem, index) for cond in conditions]
+            A = np.stack([a for a, _ in rows], axis=1) * self.D[:, None]
+            ca = np.array([cc for _, cc in rows])
+            norms = np.linalg.norm(A, axis=0)
+            if not np.all(norms > 0):
+                bad = [cond.name for cond, nm in zip(conditions, norms) if not nm > 0]
+                raise SapgoError(f"condition(s) {', '.join(bad)} read no unknown (every parameter they "
+                                 "involve is fixed, or their gradient vanishes there)")
+            Gt = np.hstack([Gt, A / norms])
+            c = np.concatenate([c, ca / norms])
         d = Gt.shape[1]
         Qg, Rg = np.linalg.qr(Gt, mode="complete")
         Rg = Rg[:d]
         rdiag = np.abs(np.diag(Rg))
         if d > p or not np.all(rdiag > 1e-10 * max(rdiag.max(initial=0.0), 1e-300)):
-            raise SapgoError(f"inner constraints on '{datum.set_name}' are linearly dependent "
-                             f"({', '.join(datum.names())}): too few datum points or free components")
+            if not conditions:
+                raise SapgoError(f"inner constraints on '{datum.set_name}' are linearly dependent "
+                                 f"({', '.join(datum.names())}): too few datum points or free components")
+            names = (datum.names() if datum is not None else []) + [cond.name for cond in conditions]
+            raise SapgoError(f"the constraints are linearly dependent ({', '.join(names)}): a condition "
+                             "repeats another or the datum, or there are more constraints than unknowns")
         Y, Z = Qg[:, :d], Qg[:, d:]
         dp = Y @ np.linalg.solve(Rg.T, c)
         r_eff = self.r + JD @ dp
@@ -232,10 +257,12 @@ class ConstrainedDenseSystem(DenseSystem):
             sv = np.linalg.svd(RJ, compute_uv=False)
             s_all[:sv.size] = sv
             n_defect = int(np.sum(s_all <= rcond * s_all[0]))
-            if n_defect < d:
+            # Only the datum constraints must be undetermined directions; the
+            # conditions carry information (they may also remove a defect).
+            if datum is not None and n_defect < d_datum:
                 raise SapgoError(
                     f"the inner constraints ({', '.join(datum.names())}) are not the datum defect of the "
-                    f"network: it has {n_defect} undetermined direction(s), the constraints remove {d}; "
+                    f"network: it has {n_defect} undetermined direction(s), the constraints remove {d_datum}; "
                     "drop the datum parameters the observations determine (the scale when distances are "
                     "observed, the rotation when azimuths are)")
         q = p - d

@@ -63,16 +63,19 @@ def normal_columns(problem: "Problem", set_name: str, blocks: np.ndarray, comps:
     out = np.zeros((problem.n_unknowns(), blocks.size))
     for g in problem.groups:
         m = g.observed.shape[1]
+        jacs = None
         for pos, (s, idx) in enumerate(g.uses):
             if s != set_name:
                 continue
             members = np.flatnonzero(np.isin(idx, blocks))
             if not members.size:
                 continue
-            gathered = [problem.parameter_sets[s2].values[i2[members]] for s2, i2 in g.uses]
-            _, jacs = g.model(*gathered)
+            if jacs is None:
+                # A model may hold per-member data (a subset group, instrument
+                # heights): it is evaluated on all its members, never on a selection.
+                _, jacs = g.model(*[problem.parameter_sets[s2].values[i2] for s2, i2 in g.uses])
             W = g.whitener[members]
-            Jw = [np.matmul(W, np.asarray(J, dtype=float).reshape(members.size, m, -1)) for J in jacs]
+            Jw = [np.matmul(W, np.asarray(J, dtype=float)[members].reshape(members.size, m, -1)) for J in jacs]
             for j, (b, c) in enumerate(zip(blocks, comps)):
                 sel = np.flatnonzero(idx[members] == b)
                 if not sel.size:

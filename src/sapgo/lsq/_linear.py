@@ -1015,14 +1015,19 @@ DENSE_CHECK_LIMIT = 3000
 
 def linear_system(problem: Problem, labels: list[str], rcond: float, strict: bool = True):
     """The system for the current values: Schur if the problem eliminates a set,
-    the constrained dense system under inner constraints (:mod:`._datum`).
+    the constrained dense system under inner constraints (:mod:`._datum`) or
+    conditions (:mod:`._conditions`).
 
     Forming S = N_RR − N_RE N_EE⁻¹ N_ER cancels digits when the eliminated
     points are weakly observed, so a rank defect of S may be numerical only;
     for problems of moderate size the dense Jacobian then decides (and is
     used for this iteration when it finds full rank).
     """
-    if problem.datum is not None:
+    if problem.conditions and problem.eliminated is not None:
+        from ..errors import SapgoError
+        raise SapgoError("conditions between parameters are not supported with an eliminated (Schur) "
+                         "parameter set")
+    if problem.datum is not None or problem.conditions:
         if problem.eliminated is not None:
             from ._datum_schur import ConstrainedSchurSystem  # imports this module
             return ConstrainedSchurSystem(problem, labels, rcond, strict)

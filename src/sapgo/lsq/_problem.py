@@ -17,6 +17,7 @@ import numpy as np
 from ..errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
+    from ._conditions import Condition
     from ._datum import InnerConstraints
 
 #: A group's model: given, for every set the group uses, the gathered block
@@ -225,6 +226,8 @@ class Problem:
         self.eliminated: str | None = None
         #: Inner constraints (free-network datum), if any; see :meth:`set_inner_constraints`.
         self.datum: "InnerConstraints | None" = None
+        #: Hard conditions between parameters; see :meth:`add_condition`.
+        self.conditions: "list[Condition]" = []
 
     # -- building -----------------------------------------------------------
     def add_parameters(self, name: str, values: np.ndarray, *, ids: Sequence[str] | None = None,
@@ -352,9 +355,23 @@ class Problem:
                                             reference=reference)
         return self.datum
 
+    def add_condition(self, condition: "Condition") -> "Condition":
+        """Add a hard condition ``g(p) = 0`` (a restriction between
+        parameters, :class:`sapgo.lsq.Condition`). It holds exactly at the
+        solution, the covariance is that of the constrained estimate, and the
+        redundancy grows by one. Not with an eliminated (Schur) set."""
+        for s, b, c in condition.parameters:
+            if s not in self.parameter_sets:
+                raise ValueError(f"{condition.name}: unknown parameter set '{s}'")
+            ps = self.parameter_sets[s]
+            if not (0 <= b < ps.values.shape[0] and 0 <= c < ps.size):
+                raise ValueError(f"{condition.name}: parameter ({s}, {b}, {c}) out of range")
+        self.conditions.append(condition)
+        return condition
+
     def n_constraints(self) -> int:
-        """Number of datum constraints (0 without inner constraints)."""
-        return 0 if self.datum is None else self.datum.n_constraints
+        """Number of datum constraints and conditions (each adds one to the redundancy)."""
+        return (0 if self.datum is None else self.datum.n_constraints) + len(self.conditions)
 
     def copy(self, groups: Sequence[ObservationGroup] | None = None) -> "Problem":
         """An independent copy (own parameter values) with the same datum and
@@ -366,6 +383,7 @@ class Problem:
             p.parameter_sets[name] = ParameterSet(ps.name, ps.values.copy(), list(ps.ids), ps.components,
                                                   ps.fixed.copy())
         p.eliminated, p.datum = self.eliminated, self.datum
+        p.conditions = list(self.conditions)
         for g in (self.groups if groups is None else groups):
             p.add_observations(g)
         return p
