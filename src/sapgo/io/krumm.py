@@ -9,53 +9,139 @@ the observation types of :mod:`sapgo.observations`.
 
 The format, as read here
 ------------------------
-* Text is UTF-8. Everything from ``%`` or ``#`` to the end of a line is a
-  comment; blank lines mean nothing. A line starting with ``[`` opens a
-  section; the header may carry units after commas: ``[Winkel,dms,s]`` = angle
-  values in degrees-minutes-seconds (``45°12'34.5"``), their σ in seconds.
-* ``[Coordinates]``: ``id x y [H]`` or ``id H``. **x is east, y north** (GNU
-  Gama converts with ``axes-xy="en"``), H (or z) up, in metres. A line of two
-  numbers is a height only.
-* ``[Datum]``: ``fix`` and ``free`` followed by coordinate names, over one or
-  more lines. In 2-D and 3-D a name is the component letter and the point id
-  (``xA``, ``y20``, ``z1``); in a height network the point id alone (the
-  height). ``fix`` holds components at their given values; ``free`` makes the
-  named points the datum points of inner constraints (minimum-trace datum),
-  see :meth:`sapgo.lsq.Problem.set_inner_constraints`. ``dyn`` (weighted
-  datum) is not supported.
-* ``[Sigma0]``: ``value [unit]`` — the a priori σ0 (m, cm, mm, gon, mgon, cc,
-  s, deg, rad; converted to SI; a bare number is kept as it is). It scales
-  nothing: the weights are ``σ0²/σ²`` and the covariances ``σ0² N⁻¹`` do not
-  depend on it; the computed m0 is reported in its unit.
-* Observations, one per line; **σ may be omitted and is then that of the line
-  above** (the first line of a section must give it):
+Text and comments
+    UTF-8. ``%`` starts a comment anywhere. ``#`` starts a comment where it
+    begins a word (at the start of a line or after white space), and is an
+    ordinary character inside one: GNU Gama's copies of the files use ``#``
+    for citation headers and commented-out lines (``# Q R 0.1186728 …``) and
+    after data (``free 1 3 5  # fixed fre --> free``), while point ids
+    (``Six#Mile@1``) and text (``Aus#glei#chungs#rech#nung``) contain it.
+    Blank lines mean nothing. A line starting with ``[`` opens a section; the
+    header may carry units after commas: ``[Winkel,dms,s]`` = angle values in
+    degrees-minutes-seconds (``45°12'34.5"``), their σ in arc-seconds.
 
-  - ``[Distances]``: ``from to s [σ_c [σ_s]]``, horizontal distance [m];
-  - ``[SpatialDistances]``: ``from to d [σ [h_i h_t]]``, slope distance [m]
-    with instrument and target heights;
-  - ``[Directions]``: ``station target r [σ]`` [gon];
-  - ``[Angles]``, ``[Winkel]``: ``station backsight foresight β [σ]`` [gon];
-  - ``[Azimuth]``, ``[GridBearings]``: ``from to α [σ]``, grid bearing [gon];
-  - ``[VerticalAngles]``: ``from to e [σ [h_i h_t]]``, above the horizon [gon];
-  - ``[ZenithAngles]``: ``from to z [σ [h_i h_t]]`` [gon];
-  - ``[LevelledHeightDifferences]``: ``from to ΔH L [σ_km]`` [m];
-  - ``[ApproximateOrientation]``: ``station o`` [gon], starting values only.
+Units
+    Angle sections read ``,dms`` (σ in seconds unless a second unit follows),
+    ``,gon`` (the default), ``,mgon``, ``,c``, ``,cc``, ``,deg``, ``,min``,
+    ``,s``, ``,rad``, ``,mrad``; length sections ``,m`` (the default), ``,cm``,
+    ``,mm``, ``,km`` (value, then σ). Any value or σ may carry its own unit
+    mark, which overrides the header: ``8.9"`` (seconds), ``12'`` (minutes),
+    ``2.1cc``, ``0.5mgon``, ``3mm``, ``1.2cm``; a value containing ``°`` is
+    degrees-minutes-seconds in any angle section.
 
-  Angle sections read ``,dms`` (σ in seconds unless a second unit follows),
-  ``,gon``, ``,mgon``, ``,deg``, ``,rad``; σ units also ``,s`` (arc-seconds),
-  ``,cc``, ``,mgon``; length sections ``,m``, ``,cm``, ``,mm``, ``,km``
-  (value, then σ). ``[Distances]`` are horizontal also in 3-D. Directions are grouped into one set per station, with
-  one orientation unknown each (as GNU Gama does). Angles are clockwise from
-  the backsight to the foresight; azimuths clockwise from grid north.
-* Distance σ: ``σ² = σ_c² + s·σ_s²`` with s in metres (the formula printed in
-  the format description and most files), unless the comment just above the
-  section header gives ``σ² = σ_c² + (s[km]·σ_s)²`` (σ_s in m/km, as in the
-  Höpke example), which is then used; ``distance_sigma_model`` overrides.
-* Levelled height differences: ``σ = σ_km·√(L/1 km)`` with L in metres.
+``[Coordinates]``
+    ``id x y [H]`` or ``id H``. **x is east, y north** (GNU Gama converts with
+    ``axes-xy="en"``), H (or z) up, in metres; in a network of GNSS baselines
+    the three may equally be geocentric X, Y, Z. A line of two numbers is a
+    height only. ``[Coordinates,Bdms,Ldms]`` (ellipsoidal latitude and
+    longitude) and ``[Ellipsoid]`` (the map projection that would turn them
+    into plane coordinates) are refused: sapgo carries no projection library
+    (its ids are still known, so that their observations are not refused once
+    more each).
+
+``[Datum]``
+    ``fix``, ``free`` and ``dyn`` switch the mode; names follow on the same or
+    later lines, separated by white space or commas. A name is a component
+    letter and a point id (``xA``, ``y20``, ``z1``; ``h`` is z), or a bare
+    point id: all components of that point in the network (the height in a
+    height network; x, y and, with levelling, H in a plane one).
+
+    * ``fix`` holds components at their given values.
+    * ``free`` makes the named points the datum points of inner constraints
+      (minimum-trace datum), see :meth:`sapgo.lsq.Problem.set_inner_constraints`;
+      a datum point needs all its components.
+    * ``dyn`` (weighted, "dynamic" datum): each following line is
+      ``name v₁ [v₂ …]``. One value per line is a standard deviation [m]; a
+      triangle or square of values is a covariance matrix [m²] of the named
+      components in the order of the lines — lower triangle row-wise (row k
+      has k values), upper triangle row-wise (row k has n − k + 1) or the full
+      symmetric matrix. The coordinates of ``[Coordinates]`` become
+      observations of kind ``"coordinate x"``, ``"coordinate y"``,
+      ``"coordinate z"`` (``points = (id,)``; with a matrix, tied together by a
+      :class:`KrummCluster`). A standard deviation of 0 holds the component
+      fixed (the limit of infinite weight; the files that use it say "huge
+      weights, equivalent to" fixing). The rows end at the next section or
+      ``fix``/``free``; ``dyn`` cannot be combined with ``free``.
+
+``[Sigma0]``
+    ``value [unit]`` (or ``value`` with a unit mark) — the a priori σ0 (m, cm,
+    mm, km, gon, mgon, cc, s, deg, rad; converted to SI; a bare number is kept
+    as it is). It scales nothing: the weights are ``σ0²/σ²`` and the
+    covariances ``σ0² N⁻¹`` do not depend on it; the computed m0 is reported in
+    its unit. Without the section σ0 = 1.
+
+Observations, one per line
+    **σ may be omitted and is then that of the line above** (the first line of
+    a section must give it; the same holds for a baseline's covariance).
+
+    - ``[Distances]``: ``from to s [σ_c [σ_s]]``, horizontal distance (also in
+      3-D) with ``σ² = σ_c² + s[m]·σ_s²`` — the formula printed in the format
+      description and most files — unless the comment just above the header
+      gives ``σ² = σ_c² + (s[km]·σ_s)²`` (σ_s in m/km, Höpke), which is then
+      used; ``distance_sigma_model`` overrides.
+    - ``[HorizontalDistances]``: as ``[Distances]`` with ``σ = σ_c +
+      s[km]·σ_s`` (σ_s in m/km: the rule stated, and matched by the σ listed,
+      in Leick's example 4).
+    - ``[CorrelatedDistances]``: ``from to s c₁ … c_k``: horizontal distances
+      whose covariance matrix [m²] is given row by row (lower triangle, upper
+      triangle or full), one :class:`KrummCluster` per section.
+    - ``[SpatialDistances]``: ``from to d [σ_c [σ_s]]`` or ``from to d σ h_i
+      h_t``: slope distance with instrument and target heights [m].
+    - ``[Directions]``, ``[Direction]``: ``station target r [σ]`` — one set per
+      station, with one orientation unknown each (as GNU Gama does).
+    - ``[Angles]``, ``[Winkel]``: ``station backsight foresight β [σ]``,
+      clockwise from the backsight to the foresight.
+    - ``[Azimuth]``, ``[Azimuths]``, ``[GridBearings]``: ``from to α [σ]``,
+      grid bearing clockwise from grid north. An azimuth with no σ (none on
+      its line or above it in the section) is **errorless** and may point only
+      to a *reference point* without coordinates: it orients the angles at
+      ``from`` whose backsight or foresight is that point. Such an angle ``S R
+      F β`` becomes the azimuth ``S→F`` of value ``α + β`` (``S B R β``: the
+      azimuth ``S→B`` of value ``α − β``) with the angle's σ — exactly, as
+      the reference point enters no other observation (Krumm's traverses).
+    - ``[VerticalAngles]``: ``from to e [σ [h_i h_t]]``, above the horizon;
+      ``[ZenithAngles]``: ``from to z [σ [h_i h_t]]``.
+    - ``[PositionAngles]``: ``station a b θ [σ]``, the spatial angle at the
+      station between the 3-D sights to a and b, in [0, π].
+    - ``[LevelledHeightDifferences]``: ``from to ΔH L [σ_km]`` with
+      ``σ = σ_km·√(L/1 km)`` (L in metres).
+    - ``[TrigonometricHeightDifferences]``: ``from to ΔH [σ [h_i h_t]]``,
+      σ given directly; ``ΔH = (H_to + h_t) − (H_from + h_i)``.
+    - ``[3DBaseline]``, ``[3DBasislinie]``: ``from to dx dy dz`` then three σ
+      or the covariance's upper triangle row-wise (``c11 c12 c13 c22 c23
+      c33``, m²): a GNSS baseline ``to − from`` on the network's axes, three
+      observations of kinds ``"vector dx"``, ``"vector dy"``, ``"vector dz"``
+      tied by a :class:`KrummCluster`.
+    - ``[ApproximateOrientation]``: ``station o``, starting values only.
+
+Extra unknowns
+    ``[ApproximateScale]`` (one number) and ``[ApproximateAdditiveConstant]``
+    (one number [m]) add a scale ``m`` and an additive constant ``c`` of the
+    distances (horizontal, correlated, spatial) and levelled height
+    differences as unknowns (:class:`KrummExtraUnknown`), with those
+    starting values: ``m·ℓ + c·sign(ℓ) = f(x)``, see
+    :mod:`sapgo.observations.calibration`.
+
+``[Restrictions]``
+    One condition ``g = 0`` per line, e.g. ``(xG-xH)^2+(yG-yH)^2-1440.6^2``:
+    numbers, coordinate names (a component letter and a point id made of
+    letters, digits, ``_``, ``#``, ``@``), ``+ - * / ^`` (``**`` too),
+    parentheses, ``pi`` and the functions ``sqrt sin cos tan asin acos atan
+    atan2 exp log``. It holds exactly at the solution (a hard constraint, see
+    :mod:`sapgo.lsq._conditions`); the derivatives are exact (forward-mode
+    dual numbers). Parsed by a small grammar, never evaluated as code. A point
+    whose id has other characters (``Trav-01``) cannot be named; a restriction
+    that reads only fixed coordinates is refused.
 
 Sections ``[Project]``, ``[Source]``/``[Quelle]`` are kept as text,
 ``[Graphics]`` is ignored; any other section is refused with its line.
-Every error names the file, line and field.
+
+Errors
+    Every problem names the file, line and field. All problems of a file are
+    collected and reported together in one line (``"3 problems: line 12,
+    field 'value': …; line 40: …"``); the :class:`~sapgo.errors.InputError`
+    (its ``file:line, field`` prefix, ``line`` and ``field``) points at the
+    first.
 """
 
 from __future__ import annotations
@@ -64,22 +150,27 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Sequence
 
 import numpy as np
 
 from ..errors import InputError
 from .files import read_input, split_lines
-from ..lsq import Problem
+from ..lsq import Condition, ObservationGroup, Problem
 from ..observations import (
     approximate_orientations,
     azimuth_group,
+    calibrated_group,
+    coordinate_difference_group,
+    coordinate_group,
     direction_group,
     height_difference_group,
     horizontal_angle_group,
     horizontal_distance_group,
     levelling_sigma,
+    position_angle_group,
     slope_distance_group,
+    stack_groups,
     vertical_angle_group,
 )
 
@@ -89,10 +180,14 @@ ANGLE_UNITS = {"gon": GON, "mgon": GON * 1e-3, "c": GON * 1e-2, "cc": GON * 1e-4
                "deg": math.pi / 180.0, "min": math.pi / 180.0 / 60.0, "s": ARCSEC,
                "rad": 1.0, "mrad": 1e-3}
 LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "km": 1e3}
+#: Unit marks written after an angle instead of a unit name.
+ANGLE_MARKS = {'"': "s", "''": "s", "'": "min", "°": "deg"}
 
 #: Observation sections: kind, whether angular, minimal dimension.
 _OBSERVATION_SECTIONS = {
     "Distances": ("distance", False, 2),
+    "HorizontalDistances": ("distance", False, 2),
+    "CorrelatedDistances": ("distance", False, 2),
     "SpatialDistances": ("slope distance", False, 3),
     "Directions": ("direction", True, 2),
     "Direction": ("direction", True, 2),
@@ -103,38 +198,70 @@ _OBSERVATION_SECTIONS = {
     "GridBearings": ("azimuth", True, 2),
     "VerticalAngles": ("vertical angle", True, 3),
     "ZenithAngles": ("zenith angle", True, 3),
+    "PositionAngles": ("position angle", True, 3),
     "LevelledHeightDifferences": ("height difference", False, 1),
+    "TrigonometricHeightDifferences": ("trigonometric height difference", False, 1),
+    "3DBaseline": ("vector", False, 3),
+    "3DBasislinie": ("vector", False, 3),
 }
 _TEXT_SECTIONS = {"Project": "project", "Source": "source", "Quelle": "source"}
-_OTHER_SECTIONS = {"Coordinates", "Datum", "Sigma0", "Graphics", "ApproximateOrientation"}
+_OTHER_SECTIONS = {"Coordinates", "Datum", "Sigma0", "Graphics", "ApproximateOrientation", "ApproximateScale",
+                   "ApproximateAdditiveConstant", "Restrictions"}
+#: Sections of the collection that are refused, and why.
+_REFUSED_SECTIONS = {
+    "Ellipsoid": "an ellipsoid with a map projection is not supported (ellipsoidal coordinates would have to be "
+                 "projected to the plane; sapgo carries no projection library)",
+}
 
 DistanceSigmaModel = Literal["auto", "linear-variance", "proportional"]
 
+_NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
+_QUANTITY = re.compile(rf"^({_NUMBER})(.*)$")
 _DMS = re.compile(r"""^([+-]?)(\d+)°(?:(\d+)')?(?:(\d+(?:\.\d*)?)")?$""")
 _DMS_DASH = re.compile(r"^([+-]?)(\d+)-(\d+)-(\d+(?:\.\d*)?)$")
+_HASH_COMMENT = re.compile(r"(?:^|(?<=\s))#")
+
+#: Kinds of the observations of a GNSS baseline, by component.
+VECTOR_KINDS = ("vector dx", "vector dy", "vector dz")
+#: Kinds of observed coordinates (weighted datum), by component.
+COORDINATE_KINDS = ("coordinate x", "coordinate y", "coordinate z")
+#: Kinds a scale and additive constant act on.
+CALIBRATED_KINDS = ("distance", "slope distance", "height difference")
 
 
 @dataclass(frozen=True)
 class KrummObservation:
-    """One observation line, in SI units.
+    """One scalar observation, in SI units.
 
     Attributes
     ----------
     kind : str
         ``"distance"`` (horizontal), ``"slope distance"``, ``"direction"``,
-        ``"angle"``, ``"azimuth"``, ``"vertical angle"``, ``"zenith angle"``
-        or ``"height difference"``.
+        ``"angle"``, ``"azimuth"``, ``"vertical angle"``, ``"zenith angle"``,
+        ``"position angle"``, ``"height difference"`` (levelled),
+        ``"trigonometric height difference"``, ``"vector dx"``, ``"vector
+        dy"``, ``"vector dz"`` (GNSS baseline components, to − from),
+        ``"coordinate x"``, ``"coordinate y"``, ``"coordinate z"`` (observed
+        coordinates of a weighted datum; z is the height).
     points : tuple of str
-        ``(from, to)``, or ``(station, backsight, foresight)`` for an angle.
+        ``(from, to)``; ``(station, backsight, foresight)`` for an angle,
+        ``(station, a, b)`` for a position angle, ``(id,)`` for a coordinate.
     value : float
         Observed value [m or rad].
     sigma : float
-        Its standard deviation [m or rad].
+        Its standard deviation [m or rad] (the square root of the diagonal of
+        its cluster's covariance where it is in one).
     line : int
         Line of the file (from 1).
     from_dh, to_dh : float
-        Instrument and target heights [m] (slope distances, vertical and
-        zenith angles).
+        Instrument and target heights [m] (slope distances, vertical, zenith
+        angles, trigonometric height differences).
+    unit, sigma_unit : str or None
+        Units the file gave the value and σ in (``"dms"``, ``"gon"``, ``"s"``,
+        ``"m"``, …: the section's, or a token's own unit mark).
+    note : str
+        How the observation was derived, where it is not the line as written
+        (an angle to a reference point turned into an azimuth).
     """
 
     kind: str
@@ -144,6 +271,9 @@ class KrummObservation:
     line: int
     from_dh: float = 0.0
     to_dh: float = 0.0
+    unit: str | None = None
+    sigma_unit: str | None = None
+    note: str = ""
 
 
 @dataclass(frozen=True)
@@ -166,6 +296,65 @@ class KrummCluster:
     line: int = 0
 
 
+@dataclass(frozen=True)
+class KrummCondition:
+    """A restriction ``g(coordinates) = 0`` of ``[Restrictions]``.
+
+    Attributes
+    ----------
+    text : str
+        The expression as written.
+    line : int
+    names : tuple of str
+        The coordinate names it reads, in order of first appearance (e.g.
+        ``("xG", "xH", "yG", "yH")``).
+    targets : tuple of (str, str)
+        ``(point id, component)`` of each name, component ``"x"``, ``"y"`` or
+        ``"z"`` (``"z"``: the height).
+    """
+
+    text: str
+    line: int
+    names: tuple[str, ...]
+    targets: tuple[tuple[str, str], ...]
+    _expression: tuple = field(default=(), repr=False, compare=False)
+
+    def evaluate(self, values: Sequence[float] | np.ndarray) -> tuple[float, np.ndarray]:
+        """Value and gradient of ``g`` at ``values`` (one per name, [m]).
+
+        Returns
+        -------
+        g : float
+        gradient : ndarray, shape (len(names),)
+            Exact derivatives (forward-mode dual numbers).
+        """
+        x = np.asarray(values, dtype=float).reshape(len(self.names))
+        v, g = _evaluate(self._expression, x)
+        return float(v), g
+
+
+@dataclass(frozen=True)
+class KrummExtraUnknown:
+    """An additional unknown of the network (``[ApproximateScale]``,
+    ``[ApproximateAdditiveConstant]``).
+
+    Attributes
+    ----------
+    name : {"scale", "additive constant"}
+    value : float
+        Starting value: the scale (dimensionless) or the constant [m].
+    line : int
+    kinds : tuple of str
+        Observation kinds it acts on, as ``m·ℓ + c·sign(ℓ) = f(x)``
+        (:mod:`sapgo.observations.calibration`).
+    """
+
+    name: str
+    value: float
+    line: int
+    kinds: tuple[str, ...] = CALIBRATED_KINDS
+
+
 @dataclass
 class KrummNetwork:
     """A Krumm-format network file, read and converted to SI units.
@@ -184,7 +373,8 @@ class KrummNetwork:
         x (east), y (north), H (up) [m]; NaN where not given.
     fixed, free : dict of str to set of str
         Components (``"x"``, ``"y"``, ``"z"``; ``"z"`` is also the height of a
-        height network) named after ``fix`` and ``free`` in ``[Datum]``.
+        height network) named after ``fix`` (and ``dyn`` with σ = 0) and
+        ``free`` in ``[Datum]``.
     sigma0 : float
         A priori σ0, in SI units if the file gave a unit.
     sigma0_unit : str or None
@@ -195,12 +385,12 @@ class KrummNetwork:
         Line of the ``[Datum]`` header.
     clusters : list of KrummCluster
         Groups of correlated observations (GNSS baselines, correlated
-        distances, observed coordinates of a weighted datum); observations in
-        no cluster are uncorrelated.
-    conditions : list
+        distances, observed coordinates of a weighted datum with a covariance
+        matrix); observations in no cluster are uncorrelated.
+    conditions : list of KrummCondition
         Restrictions (conditions between unknowns), in the order of the file.
-    extra_unknowns : list
-        Additional unknowns (e.g. scale and additive constant of distances).
+    extra_unknowns : list of KrummExtraUnknown
+        Additional unknowns (scale and additive constant of distances).
     """
 
     path: str
@@ -217,8 +407,8 @@ class KrummNetwork:
     orientations: dict[str, float] = field(default_factory=dict)
     datum_line: int | None = None
     clusters: list[KrummCluster] = field(default_factory=list)
-    conditions: list = field(default_factory=list)
-    extra_unknowns: list = field(default_factory=list)
+    conditions: list[KrummCondition] = field(default_factory=list)
+    extra_unknowns: list[KrummExtraUnknown] = field(default_factory=list)
 
     @property
     def components(self) -> tuple[str, ...]:
@@ -229,7 +419,7 @@ class KrummNetwork:
             return ("H",)
         if self.dimension == 3:
             return ("x", "y", "z")
-        if any(o.kind == "height difference" for o in self.observations):
+        if any(o.kind in _HEIGHT for o in self.observations):
             return ("x", "y", "H")
         return ("x", "y")
 
@@ -237,37 +427,267 @@ class KrummNetwork:
         return {o.kind for o in self.observations}
 
 
+# -- restrictions: a small expression language --------------------------------------
+
+_EXPR_TOKEN = re.compile(r"\s*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)"
+                         r"|(?P<name>[A-Za-z_][A-Za-z0-9_#@]*)|(?P<op>\*\*|[-+*/^(),]))")
+_FUNCTIONS = {"sqrt": 1, "sin": 1, "cos": 1, "tan": 1, "asin": 1, "acos": 1, "atan": 1, "exp": 1, "log": 1,
+              "atan2": 2}
+
+
+class _ExpressionError(ValueError):
+    def __init__(self, message: str, column: int) -> None:
+        super().__init__(message)
+        self.column = column
+
+
+def _parse_expression(text: str) -> tuple[tuple, list[str]]:
+    """AST of an expression and its variable names (order of first appearance).
+
+    Grammar (``^`` binds tighter than a sign and associates to the right)::
+
+        expr   := term (("+" | "-") term)*
+        term   := unary (("*" | "/") unary)*
+        unary  := ("+" | "-") unary | power
+        power  := atom (("^" | "**") unary)?
+        atom   := number | "pi" | name | function "(" expr ["," expr] ")" | "(" expr ")"
+    """
+    tokens: list[tuple[str, str, int]] = []
+    pos = 0
+    while pos < len(text):
+        if text[pos:].strip() == "":
+            break
+        m = _EXPR_TOKEN.match(text, pos)
+        if not m:
+            col = pos + len(text[pos:]) - len(text[pos:].lstrip())
+            raise _ExpressionError(f"unexpected character {text[col]!r} (allowed: numbers, coordinate names, "
+                                   "+ - * / ^ ( ) and the functions " + " ".join(_FUNCTIONS) + ")", col + 1)
+        kind = m.lastgroup or "op"
+        tokens.append((kind, m.group(kind), m.start(kind) + 1))
+        pos = m.end()
+    names: list[str] = []
+    i = 0
+
+    def peek() -> tuple[str, str, int]:
+        return tokens[i] if i < len(tokens) else ("end", "", len(text) + 1)
+
+    def take() -> tuple[str, str, int]:
+        nonlocal i
+        t = peek()
+        i += 1
+        return t
+
+    def expect(op: str) -> None:
+        k, v, c = take()
+        if v != op:
+            raise _ExpressionError(f"expected {op!r}, found {v!r}" if k != "end" else f"expected {op!r} at the end",
+                                   c)
+
+    def expr() -> tuple:
+        node = term()
+        while peek()[1] in ("+", "-"):
+            op = take()[1]
+            node = ("add" if op == "+" else "sub", node, term())
+        return node
+
+    def term() -> tuple:
+        node = unary()
+        while peek()[1] in ("*", "/"):
+            op = take()[1]
+            node = ("mul" if op == "*" else "div", node, unary())
+        return node
+
+    def unary() -> tuple:
+        if peek()[1] in ("+", "-"):
+            op = take()[1]
+            inner = unary()
+            return ("neg", inner) if op == "-" else inner
+        return power()
+
+    def power() -> tuple:
+        base = atom()
+        if peek()[1] in ("^", "**"):
+            take()
+            return ("pow", base, unary())
+        return base
+
+    def atom() -> tuple:
+        k, v, c = take()
+        if k == "num":
+            return ("num", float(v))
+        if k == "name":
+            if v in _FUNCTIONS:
+                expect("(")
+                args = [expr()]
+                while peek()[1] == ",":
+                    take()
+                    args.append(expr())
+                expect(")")
+                if len(args) != _FUNCTIONS[v]:
+                    raise _ExpressionError(f"{v}() takes {_FUNCTIONS[v]} argument(s), got {len(args)}", c)
+                return ("call", v, tuple(args))
+            if v == "pi":
+                return ("num", math.pi)
+            if v not in names:
+                names.append(v)
+            return ("var", names.index(v))
+        if v == "(":
+            node = expr()
+            expect(")")
+            return node
+        if k == "end":
+            raise _ExpressionError("the expression ends too early", c)
+        raise _ExpressionError(f"unexpected {v!r}", c)
+
+    if not tokens:
+        raise _ExpressionError("empty expression", 1)
+    tree = expr()
+    k, v, c = peek()
+    if k != "end":
+        raise _ExpressionError(f"unexpected {v!r} after a complete expression", c)
+    if not names:
+        raise _ExpressionError("the restriction names no coordinate", 1)
+    return tree, names
+
+
+def _evaluate(node: tuple, x: np.ndarray) -> tuple[float, np.ndarray]:
+    """Value and gradient (forward-mode dual numbers) of an expression tree."""
+    op = node[0]
+    if op == "num":
+        return node[1], np.zeros(x.size)
+    if op == "var":
+        g = np.zeros(x.size)
+        g[node[1]] = 1.0
+        return float(x[node[1]]), g
+    if op == "neg":
+        v, g = _evaluate(node[1], x)
+        return -v, -g
+    if op == "call":
+        args = [_evaluate(a, x) for a in node[2]]
+        (a, da) = args[0]
+        name = node[1]
+        with np.errstate(all="ignore"):
+            if name == "atan2":
+                (b, db) = args[1]
+                r2 = a * a + b * b
+                return math.atan2(a, b), (b * da - a * db) / r2
+            f, d = {
+                "sqrt": lambda: (math.sqrt(a) if a >= 0 else math.nan, 0.5 / math.sqrt(a) if a > 0 else math.nan),
+                "sin": lambda: (math.sin(a), math.cos(a)),
+                "cos": lambda: (math.cos(a), -math.sin(a)),
+                "tan": lambda: (math.tan(a), 1.0 / math.cos(a) ** 2),
+                "asin": lambda: (math.asin(a), 1.0 / math.sqrt(1 - a * a)) if abs(a) < 1 else (math.nan, math.nan),
+                "acos": lambda: (math.acos(a), -1.0 / math.sqrt(1 - a * a)) if abs(a) < 1 else (math.nan, math.nan),
+                "atan": lambda: (math.atan(a), 1.0 / (1 + a * a)),
+                "exp": lambda: (math.exp(a), math.exp(a)) if a < 709 else (math.inf, math.inf),
+                "log": lambda: (math.log(a), 1.0 / a) if a > 0 else (math.nan, math.nan),
+            }[name]()
+            return f, d * da
+    (a, da), (b, db) = _evaluate(node[1], x), _evaluate(node[2], x)
+    with np.errstate(all="ignore"):
+        if op == "add":
+            return a + b, da + db
+        if op == "sub":
+            return a - b, da - db
+        if op == "mul":
+            return a * b, b * da + a * db
+        if op == "div":
+            return (a / b if b != 0 else math.nan), (da * b - a * db) / (b * b)
+        v = _pow(a, b)
+        if not np.any(db):
+            # A constant exponent needs no logarithm of the base (which may be negative).
+            return v, (0.0 if b == 0 else b * _pow(a, b - 1)) * da
+        return v, (v * (db * math.log(a) + b * da / a) if a > 0 else np.full(x.size, math.nan))
+
+
+def _pow(a: float, b: float) -> float:
+    """``a ** b`` as a real number; NaN where it is not one (or overflows)."""
+    try:
+        return math.pow(a, b)
+    except (ValueError, OverflowError, ZeroDivisionError):
+        return math.nan
+
+
 # -- reading ---------------------------------------------------------------------
+
+@dataclass
+class _Raw:
+    """An observation line before the checks that need the whole file."""
+    kind: str
+    points: tuple[str, ...]
+    value: float
+    sigma: float
+    line: int
+    fields: tuple[str, ...]
+    section: str
+    from_dh: float = 0.0
+    to_dh: float = 0.0
+    unit: str | None = None
+    sigma_unit: str | None = None
+    note: str = ""
+
 
 class _Reader:
     def __init__(self, path: str, distance_sigma_model: DistanceSigmaModel) -> None:
         self.path = path
         self.net = KrummNetwork(path=path)
         self.coords: dict[str, tuple[list[float], int]] = {}
+        #: Ids of refused coordinate sections: known, but without plane coordinates.
+        self.opaque: set[str] = set()
+        #: Ids whose coordinate line was refused.
+        self.broken: set[str] = set()
         self.dist_model = distance_sigma_model
         self.dims: list[int] = []
-        self.datum_lines: dict[str, int] = {}
+        self.problems: list[tuple[int | None, str | None, str]] = []
+        self.observation_problem = False
+        self.raws: list[_Raw] = []
+        self.baselines: list[tuple[tuple[int, int, int], np.ndarray, int]] = []
+        self.correlated: dict[int, list[tuple[int, list[float], int]]] = {}
+        self.datum_names: list[tuple[str, str, int]] = []          # (mode, name, line)
+        self.dyn_rows: list[tuple[str, list[float], int]] = []
+        self.ref_azimuths: dict[tuple[str, str], tuple[float, int, str]] = {}
+        self.restrictions: list[tuple[str, int, tuple, list[str]]] = []
+        self.extra: dict[str, KrummExtraUnknown] = {}
+        self.dyn_declared: int = 0
 
-    def error(self, message: str, line: int, field_: str | None = None) -> InputError:
+    # -- primitives -------------------------------------------------------------
+    def error(self, message: str, line: int | None, field_: str | None = None) -> InputError:
         return InputError(message, file=self.path, line=line, field=field_)
 
+    def note(self, exc: InputError) -> None:
+        self.problems.append((exc.line, exc.field, exc.reason))
+
+    def quantity(self, token: str, line: int, what: str, units: dict[str, float], default: str,
+                 marks: dict[str, str] | None = None) -> tuple[float, str]:
+        """A number with an optional unit mark (``3mm``, ``8.9"``), in SI, and
+        the unit it was given in."""
+        m = _QUANTITY.match(token)
+        if not m:
+            raise self.error(f"{token!r} is not a number", line, what)
+        num, suffix = m.groups()
+        v = float(num)
+        if not math.isfinite(v):
+            raise self.error(f"{token!r} is not a finite number", line, what)
+        unit = (marks or {}).get(suffix, suffix) if suffix else default
+        if unit not in units:
+            raise self.error(f"{token!r} is not a number (or a number with a unit mark, one of "
+                             f"{', '.join(sorted(units))}{', ' + ' '.join(marks) if marks else ''})", line, what)
+        return v * units[unit], unit
+
     def number(self, token: str, line: int, what: str) -> float:
-        try:
-            v = float(token)
-        except ValueError:
-            raise self.error(f"{token!r} is not a number", line, what) from None
+        """A plain number (no unit mark)."""
+        if not re.fullmatch(_NUMBER, token):
+            raise self.error(f"{token!r} is not a number", line, what)
+        v = float(token)
         if not math.isfinite(v):
             raise self.error(f"{token!r} is not a finite number", line, what)
         return v
 
-    def sigma(self, token: str, line: int, what: str = "sigma") -> float:
-        v = self.number(token, line, what)
-        if not v > 0:
-            raise self.error(f"standard deviation must be positive, got {token}", line, what)
-        return v
+    def length(self, token: str, line: int, what: str, default: str = "m") -> tuple[float, str]:
+        return self.quantity(token, line, what, LENGTH_UNITS, default)
 
-    def angle(self, token: str, unit: str, line: int, what: str) -> float:
-        if unit == "dms":
+    def angle(self, token: str, unit: str, line: int, what: str) -> tuple[float, str]:
+        if "°" in token or (unit == "dms" and _DMS_DASH.match(token)):
             m = _DMS.match(token) or _DMS_DASH.match(token)
             if not m:
                 raise self.error(f"{token!r} is not an angle in degrees, minutes, seconds "
@@ -277,97 +697,184 @@ class _Reader:
             if mi_v >= 60 or s_v >= 60:
                 raise self.error(f"{token!r}: minutes and seconds must be below 60", line, what)
             v = (float(d) + mi_v / 60.0 + s_v / 3600.0) * math.pi / 180.0
-            return -v if sign == "-" else v
-        return self.number(token, line, what) * ANGLE_UNITS[unit]
+            return (-v if sign == "-" else v), "dms"
+        m = _QUANTITY.match(token)
+        if unit == "dms" and not (m and m.group(2)):
+            raise self.error(f"{token!r} is not an angle in degrees, minutes, seconds "
+                             "(expected e.g. 45°12'34.5\")", line, what)
+        return self.quantity(token, line, what, ANGLE_UNITS, unit, ANGLE_MARKS)
 
-    # sections -----------------------------------------------------------------
+    def sigma_of(self, token: str, state: dict, line: int, what: str, allow_zero: bool = False) -> tuple[float, str]:
+        if state["angular"]:
+            v, u = self.quantity(token, line, what, ANGLE_UNITS, state["sunit"], ANGLE_MARKS)
+        else:
+            v, u = self.length(token, line, what, state["sunit"])
+        if not (v > 0 or (allow_zero and v == 0)):
+            raise self.error(f"standard deviation must be {'non-negative' if allow_zero else 'positive'}, "
+                             f"got {token}", line, what)
+        return v, u
+
+    # -- the file ---------------------------------------------------------------
     def read(self, text: str) -> KrummNetwork:
         section: str | None = None
         state: dict = {}
         comments: list[str] = []
-        datum_mode: str | None = None
         text_lines: dict[str, list[str]] = {"project": [], "source": []}
         for lineno, raw in enumerate(split_lines(text), start=1):
-            cut = min([i for i in (raw.find("%"), raw.find("#")) if i >= 0], default=len(raw))
+            cuts = [i for i in (raw.find("%"),) if i >= 0]
+            h = _HASH_COMMENT.search(raw)
+            if h:
+                cuts.append(h.start())
+            cut = min(cuts, default=len(raw))
             line, comment = raw[:cut].strip(), raw[cut + 1:]
             if not line:
                 if cut < len(raw):
                     comments.append(comment)
                 continue
-            if line.startswith("["):
-                section, state = self.header(line, lineno, comments)
-                datum_mode = None
+            try:
+                if line.startswith("["):
+                    section, state = None, {"skip": True}
+                    section, state = self.header(line, lineno, comments)
+                    comments = []
+                    continue
                 comments = []
-                continue
-            comments = []
-            if section is None:
-                raise self.error("data before the first [Section] header", lineno)
-            tokens = line.split()
-            if section in _TEXT_SECTIONS:
-                text_lines[_TEXT_SECTIONS[section]].append(line)
-            elif section == "Graphics":
-                continue
-            elif section == "Coordinates":
-                self.coordinate(tokens, lineno)
-            elif section == "Datum":
-                datum_mode = self.datum(tokens, lineno, datum_mode)
-            elif section == "Sigma0":
-                self.sigma0(tokens, lineno)
-            elif section == "ApproximateOrientation":
-                if len(tokens) != 2:
-                    raise self.error(f"expected 'station orientation', got {len(tokens)} fields", lineno)
-                self.net.orientations[tokens[0]] = self.angle(tokens[1], state["unit"], lineno, "orientation")
-            else:
-                self.observation(section, state, tokens, lineno)
+                if section is None:
+                    if state.get("skip"):
+                        continue
+                    raise self.error("data before the first [Section] header", lineno)
+                tokens = line.split()
+                if section in _TEXT_SECTIONS:
+                    text_lines[_TEXT_SECTIONS[section]].append(line)
+                elif section == "Graphics":
+                    continue
+                elif section == "Coordinates":
+                    self.coordinate(tokens, lineno, state)
+                elif section == "Datum":
+                    self.datum(line, lineno, state)
+                elif section == "Sigma0":
+                    self.sigma0(tokens, lineno)
+                elif section == "ApproximateOrientation":
+                    if len(tokens) != 2:
+                        raise self.error(f"expected 'station orientation', got {len(tokens)} fields", lineno)
+                    self.net.orientations[tokens[0]] = self.angle(tokens[1], state["unit"], lineno,
+                                                                  "orientation")[0]
+                elif section in ("ApproximateScale", "ApproximateAdditiveConstant"):
+                    self.extra_unknown(section, tokens, lineno, state)
+                elif section == "Restrictions":
+                    self.restriction(line, lineno)
+                else:
+                    try:
+                        self.observation(section, state, tokens, lineno)
+                    except InputError:
+                        self.observation_problem = True
+                        raise
+            except InputError as exc:
+                self.note(exc)
         self.net.project = "\n".join(text_lines["project"])
         self.net.source = "\n".join(text_lines["source"])
-        return self.finish()
+        self.finish()
+        if self.problems:
+            raise self.combined()
+        return self.net
 
-    def header(self, line: str, lineno: int, comments: list[str]) -> tuple[str, dict]:
+    def combined(self) -> InputError:
+        probs = sorted(self.problems, key=lambda p: (p[0] is None, p[0] or 0))
+        if len(probs) == 1:
+            line, fld, msg = probs[0]
+            return InputError(msg, file=self.path, line=line, field=fld)
+
+        def one(p: tuple[int | None, str | None, str]) -> str:
+            where = ", ".join(([f"line {p[0]}"] if p[0] is not None else [])
+                              + ([f"field '{p[1]}'"] if p[1] is not None else []))
+            return f"{where}: {p[2]}" if where else p[2]
+        limit = 12
+        text = "; ".join(one(p) for p in probs[:limit])
+        if len(probs) > limit:
+            text += f"; … and {len(probs) - limit} more"
+        # The usual "file:line, field" prefix points at the first problem.
+        return InputError(f"{len(probs)} problems: {text}", file=self.path, line=probs[0][0], field=probs[0][1])
+
+    # -- sections -------------------------------------------------------------
+    def header(self, line: str, lineno: int, comments: list[str]) -> tuple[str | None, dict]:
         if not line.endswith("]"):
             raise self.error(f"section header {line!r} does not end with ']'", lineno)
         parts = [p.strip() for p in line[1:-1].split(",")]
         name, units = parts[0], parts[1:]
-        state: dict = {"name": name, "sigma": None, "sigma_s": 0.0, "header_line": lineno}
-        if name in _TEXT_SECTIONS or name in ("Coordinates", "Datum", "Sigma0", "Graphics"):
+        state: dict = {"name": name, "sigma": None, "sigma_s": 0.0, "header_line": lineno, "cov": None}
+        if name == "Coordinates" and units:
+            # Refused; its ids are still remembered (as known but without plane
+            # coordinates), so that every observation of them is not refused again.
+            state["geographic"] = True
+            if any(u[:1] and u[:1] in "BL" for u in units):
+                self.note(self.error(f"section [{line[1:-1]}]: ellipsoidal (geographic) coordinates are not "
+                                     "supported (they would need a map projection to plane coordinates; sapgo "
+                                     "carries no projection library)", lineno))
+            else:
+                self.note(self.error(f"section [{name}] takes no units (coordinates are in metres)", lineno))
+            return name, state
+        if name in _REFUSED_SECTIONS:
+            self.note(self.error(f"section [{line[1:-1]}]: {_REFUSED_SECTIONS[name]}", lineno))
+            return None, {"skip": True}
+        if name in _TEXT_SECTIONS or name in ("Coordinates", "Datum", "Sigma0", "Graphics", "Restrictions",
+                                              "ApproximateScale"):
             if units:
-                raise self.error(f"section [{name}] takes no units", lineno)
+                self.note(self.error(f"section [{name}] takes no units", lineno))
+                return None, {"skip": True}
             if name == "Datum":
                 self.net.datum_line = lineno
+                state["mode"] = None
             return name, state
-        if name == "ApproximateOrientation":
-            state["unit"] = units[0] if units else "gon"
-            if state["unit"] != "dms":
-                self.angle_unit(state["unit"], lineno)
+        if name in ("ApproximateOrientation", "ApproximateAdditiveConstant"):
+            if name == "ApproximateOrientation":
+                state["unit"] = units[0] if units else "gon"
+                if state["unit"] != "dms":
+                    self.angle_unit(state["unit"], lineno)
+            else:
+                state["unit"] = units[0] if units else "m"
+                if state["unit"] not in LENGTH_UNITS:
+                    raise self.error(f"unknown length unit {state['unit']!r} (expected one of "
+                                     f"{sorted(LENGTH_UNITS)})", lineno)
             return name, state
         if name not in _OBSERVATION_SECTIONS:
             supported = ", ".join(f"[{s}]" for s in [*_OBSERVATION_SECTIONS, *_TEXT_SECTIONS, *_OTHER_SECTIONS])
-            raise self.error(f"section [{name}] is not supported (supported: {supported})", lineno)
+            self.observation_problem = True
+            self.note(self.error(f"section [{name}] is not supported (supported: {supported})", lineno))
+            return None, {"skip": True}
         kind, angular, dim = _OBSERVATION_SECTIONS[name]
+        state["kind"], state["angular"] = kind, angular
+        try:
+            if len(units) > 2:
+                raise self.error(f"at most two units (value, sigma) in a section header, got {units}", lineno)
+            if angular:
+                unit = units[0] if units else "gon"
+                if unit != "dms":
+                    self.angle_unit(unit, lineno)
+                sunit = units[1] if len(units) > 1 else ("s" if unit == "dms" else unit)
+                self.angle_unit(sunit, lineno)
+                state["unit"], state["sunit"] = unit, sunit
+            else:
+                unit = units[0] if units else "m"
+                sunit = units[1] if len(units) > 1 else unit
+                for u in (unit, sunit):
+                    if u not in LENGTH_UNITS:
+                        raise self.error(f"unknown length unit {u!r} (expected one of {sorted(LENGTH_UNITS)})",
+                                         lineno)
+                state["unit"], state["sunit"] = unit, sunit
+        except InputError:
+            self.observation_problem = True
+            raise
         self.dims.append(dim)
-        state["kind"] = kind
-        if len(units) > 2:
-            raise self.error(f"at most two units (value, sigma) in a section header, got {units}", lineno)
-        if angular:
-            unit = units[0] if units else "gon"
-            if unit != "dms":
-                self.angle_unit(unit, lineno)
-            sunit = units[1] if len(units) > 1 else ("s" if unit == "dms" else unit)
-            state["unit"], state["sunit"] = unit, sunit
-            state["sfactor"] = self.angle_unit(sunit, lineno)
-        else:
-            unit = units[0] if units else "m"
-            sunit = units[1] if len(units) > 1 else unit
-            for u in (unit, sunit):
-                if u not in LENGTH_UNITS:
-                    raise self.error(f"unknown length unit {u!r} (expected one of {sorted(LENGTH_UNITS)})", lineno)
-            state["factor"], state["sfactor"] = LENGTH_UNITS[unit], LENGTH_UNITS[sunit]
-        if kind == "distance":
+        if name == "HorizontalDistances":
+            state["model"] = "linear-sum"
+        elif kind in ("distance", "slope distance"):
             model = self.dist_model
             if model == "auto":
                 text = re.sub(r"\s+", "", " ".join(comments))
                 model = "proportional" if "(s[km]*sigma_s)^2" in text else "linear-variance"
             state["model"] = model
+        if name == "CorrelatedDistances":
+            state["correlated"] = True
+            self.correlated[lineno] = []
         return name, state
 
     def angle_unit(self, unit: str, lineno: int) -> float:
@@ -375,14 +882,25 @@ class _Reader:
             raise self.error(f"unknown angle unit {unit!r} (expected dms or one of {sorted(ANGLE_UNITS)})", lineno)
         return ANGLE_UNITS[unit]
 
-    def coordinate(self, tokens: list[str], lineno: int) -> None:
+    def coordinate(self, tokens: list[str], lineno: int, state: dict) -> None:
+        if state.get("geographic"):
+            # Refused at the header; the ids are remembered so that the
+            # observations of these points do not each raise another error.
+            self.opaque.update({tokens[0], tokens[0].split("@")[0]})
+            return
         if len(tokens) not in (2, 3, 4):
             raise self.error(f"expected 'id x y [H]' or 'id H', got {len(tokens)} fields", lineno)
         pid = tokens[0]
         if pid in self.coords:
             raise self.error(f"point {pid!r} listed twice (first on line {self.coords[pid][1]})", lineno, "id")
         names = {2: ["H"], 3: ["x", "y"], 4: ["x", "y", "H"]}[len(tokens)]
-        vals = [self.number(t, lineno, nm) for t, nm in zip(tokens[1:], names)]
+        try:
+            vals = [self.length(t, lineno, nm)[0] for t, nm in zip(tokens[1:], names)]
+        except InputError:
+            # Known, so that its observations raise no further errors.
+            self.coords[pid] = ([math.nan] * 3, lineno)
+            self.broken.add(pid)
+            raise
         xyz = [math.nan] * 3
         if len(tokens) == 2:
             xyz[2] = vals[0]
@@ -390,126 +908,443 @@ class _Reader:
             xyz[:len(vals)] = vals
         self.coords[pid] = (xyz, lineno)
 
-    def datum(self, tokens: list[str], lineno: int, mode: str | None) -> str | None:
-        for t in tokens:
-            if t in ("fix", "free"):
-                mode = t
+    def datum(self, line: str, lineno: int, state: dict) -> None:
+        tokens = [t for t in re.split(r"[\s,]+", line) if t]
+        if state["mode"] == "dyn" and tokens[0] not in ("fix", "free", "dyn"):
+            self.dyn_row(tokens, lineno)
+            return
+        for k, t in enumerate(tokens):
+            if t in ("fix", "free", "dyn"):
+                state["mode"] = t
+                if t == "dyn":
+                    self.dyn_declared = self.dyn_declared or lineno
+                    if tokens[k + 1:]:
+                        self.dyn_row(tokens[k + 1:], lineno)
+                    return
                 continue
-            if t == "dyn":
-                raise self.error("a dynamic (weighted) datum is not supported", lineno, "dyn")
-            if mode is None:
-                raise self.error(f"{t!r}: expected 'fix' or 'free' before the coordinate names", lineno)
-            target = self.net.fixed if mode == "fix" else self.net.free
-            # A bare point id names its height; a component letter and id otherwise.
-            if t in self.coords and not (t[0].lower() in "xyzh" and t[1:] in self.coords):
-                pid, comp = t, "z"
-            elif t[0].lower() in "xyzh" and t[1:] in self.coords:
-                pid, comp = t[1:], {"h": "z"}.get(t[0].lower(), t[0].lower())
-            else:
-                raise self.error(f"{t!r} names no point of [Coordinates] (expected e.g. xA, yA, or a point "
-                                 "id in a height network)", lineno, t)
-            target.setdefault(pid, set()).add(comp)
-            self.datum_lines.setdefault(pid, lineno)
-        return mode
+            if state["mode"] is None:
+                raise self.error(f"{t!r}: expected 'fix', 'free' or 'dyn' before the coordinate names", lineno)
+            self.datum_names.append((state["mode"], t, lineno))
+
+    def dyn_row(self, tokens: list[str], lineno: int) -> None:
+        if len(tokens) < 2:
+            raise self.error(f"dyn: expected 'name value [value …]' (a standard deviation [m] or a row of the "
+                             f"covariance matrix [m²]), got {len(tokens)} field(s)", lineno)
+        vals = []
+        for k, t in enumerate(tokens[1:], start=1):
+            v = self.number(t, lineno, "covariance" if len(tokens) > 2 else "sigma")
+            vals.append(v)
+        self.dyn_rows.append((tokens[0], vals, lineno))
 
     def sigma0(self, tokens: list[str], lineno: int) -> None:
         if len(tokens) not in (1, 2):
             raise self.error(f"expected 'value [unit]', got {len(tokens)} fields", lineno)
-        v = self.sigma(tokens[0], lineno, "sigma0")
+        units = {"": 1.0, **LENGTH_UNITS, **ANGLE_UNITS}
         if len(tokens) == 2:
+            v = self.number(tokens[0], lineno, "sigma0")
             u = tokens[1]
-            if u in LENGTH_UNITS:
-                v *= LENGTH_UNITS[u]
-            elif u in ANGLE_UNITS:
-                v *= ANGLE_UNITS[u]
-            else:
+            if u not in units:
                 raise self.error(f"unknown unit {u!r} of sigma0", lineno, "unit")
-            self.net.sigma0_unit = u
+            v *= units[u]
+        else:
+            v, u = self.quantity(tokens[0], lineno, "sigma0", units, "", ANGLE_MARKS)
+        if not v > 0:
+            raise self.error(f"standard deviation must be positive, got {' '.join(tokens)}", lineno, "sigma0")
         self.net.sigma0 = v
+        self.net.sigma0_unit = u or None
 
+    def extra_unknown(self, section: str, tokens: list[str], lineno: int, state: dict) -> None:
+        name = "scale" if section == "ApproximateScale" else "additive constant"
+        if len(tokens) != 1:
+            raise self.error(f"[{section}]: expected one number, got {len(tokens)} fields", lineno)
+        if name in self.extra:
+            raise self.error(f"[{section}] given twice (first on line {self.extra[name].line})", lineno)
+        if name == "scale":
+            v = self.number(tokens[0], lineno, "scale")
+            if not v > 0:
+                raise self.error(f"a scale must be positive, got {tokens[0]}", lineno, "scale")
+        else:
+            v = self.length(tokens[0], lineno, "constant", state["unit"])[0]
+        self.extra[name] = KrummExtraUnknown(name, v, lineno)
+
+    def restriction(self, line: str, lineno: int) -> None:
+        try:
+            tree, names = _parse_expression(line)
+        except _ExpressionError as exc:
+            raise self.error(f"restriction {line!r}: {exc} (column {exc.column})", lineno, "expression") from None
+        self.restrictions.append((line, lineno, tree, names))
+
+    # -- observation lines ------------------------------------------------------
     def observation(self, section: str, state: dict, tokens: list[str], lineno: int) -> None:
         kind = state["kind"]
-        npts = 3 if kind == "angle" else 2
+        if state.get("correlated"):
+            return self.correlated_distance(state, tokens, lineno)
+        if kind == "vector":
+            return self.baseline(state, tokens, lineno)
+        npts = 3 if kind in ("angle", "position angle") else 2
         fields = {"angle": ["station", "backsight", "foresight", "value", "sigma"],
+                  "position angle": ["station", "first", "second", "value", "sigma"],
                   "distance": ["from", "to", "value", "sigma_c", "sigma_s"],
                   "height difference": ["from", "to", "value", "length", "sigma_km"]}.get(
             kind, ["from", "to", "value", "sigma", "from_dh", "to_dh"])
-        allowed = {"angle": (4, 5), "distance": (3, 4, 5), "height difference": (4, 5),
-                   "direction": (3, 4), "azimuth": (3, 4)}.get(kind, (3, 4, 6))
+        allowed = {"angle": (4, 5), "position angle": (4, 5), "distance": (3, 4, 5), "height difference": (4, 5),
+                   "direction": (3, 4), "azimuth": (3, 4), "slope distance": (3, 4, 5, 6)}.get(kind, (3, 4, 6))
         if len(tokens) not in allowed:
             raise self.error(f"[{section}]: expected {' '.join(fields[:max(allowed)])} "
                              f"({' or '.join(map(str, allowed))} fields), got {len(tokens)}", lineno)
         pts = tuple(tokens[:npts])
         if len(set(pts)) != npts:
             raise self.error(f"the same point twice in {' '.join(pts)}", lineno, fields[1])
-        for p, f in zip(pts, fields):
-            if p not in self.coords:
-                raise self.error(f"point {p!r} is not in [Coordinates]", lineno, f)
         vtok = tokens[npts]
-        angular = "unit" in state
-        value = (self.angle(vtok, state["unit"], lineno, "value") if angular
-                 else self.number(vtok, lineno, "value") * state["factor"])
+        if state["angular"]:
+            value, unit = self.angle(vtok, state["unit"], lineno, "value")
+        else:
+            value, unit = self.length(vtok, lineno, "value", state["unit"])
         rest = tokens[npts + 1:]
         from_dh = to_dh = 0.0
+        length = 0.0
         if kind == "height difference":
-            length = self.number(rest[0], lineno, "length") * state["factor"]
+            length = self.length(rest[0], lineno, "length", state["unit"])[0]
             if not length > 0:
                 raise self.error(f"levelling line length must be positive, got {rest[0]}", lineno, "length")
             rest = rest[1:]
         sig_fields = fields[npts + 1:] if kind != "height difference" else ["sigma_km"]
+        if kind == "slope distance" and len(rest) == 2:
+            sig_fields = ["sigma_c", "sigma_s"]
         if rest:
-            state["sigma"] = self.sigma(rest[0], lineno, sig_fields[0]) * state["sfactor"]
+            state["sigma"], state["sigma_unit"] = self.sigma_of(rest[0], state, lineno, sig_fields[0])
             state["sigma_s"] = 0.0
-            if kind == "distance" and len(rest) == 2:
-                s = self.number(rest[1], lineno, "sigma_s")
+            if kind in ("distance", "slope distance") and len(rest) == 2:
+                s = self.length(rest[1], lineno, "sigma_s", state["sunit"])[0]
                 if s < 0:
                     raise self.error(f"sigma_s must not be negative, got {rest[1]}", lineno, "sigma_s")
-                state["sigma_s"] = s * state["sfactor"]
+                state["sigma_s"] = s
             elif len(rest) == 3:
-                dh_factor = state.get("factor", 1.0)  # metres in angle sections
-                from_dh = self.number(rest[1], lineno, "from_dh") * dh_factor
-                to_dh = self.number(rest[2], lineno, "to_dh") * dh_factor
+                from_dh = self.length(rest[1], lineno, "from_dh")[0]
+                to_dh = self.length(rest[2], lineno, "to_dh")[0]
         if state["sigma"] is None:
+            if kind == "azimuth":
+                # No σ yet: an errorless azimuth to a reference point (checked at the end).
+                key = (pts[0], pts[1])
+                if key in self.ref_azimuths:
+                    raise self.error(f"a second errorless azimuth {pts[0]}→{pts[1]} (first on line "
+                                     f"{self.ref_azimuths[key][1]})", lineno, "to")
+                self.ref_azimuths[key] = (value, lineno, vtok)
+                return
             raise self.error(f"no standard deviation on the first line of [{section}] (line "
                              f"{state['header_line']}); later lines may omit it", lineno, sig_fields[0])
         sigma = state["sigma"]
-        if kind == "distance" and state["sigma_s"] > 0:
+        if kind in ("distance", "slope distance") and state["sigma_s"] > 0:
             ss = state["sigma_s"]
-            var = sigma ** 2 + (value * ss ** 2 if state["model"] == "linear-variance" else (value / 1000.0 * ss) ** 2)
-            sigma = math.sqrt(var)
+            if state["model"] == "linear-sum":
+                sigma = sigma + value / 1000.0 * ss
+            elif state["model"] == "linear-variance":
+                sigma = math.sqrt(sigma ** 2 + value * ss ** 2)
+            else:
+                sigma = math.sqrt(sigma ** 2 + (value / 1000.0 * ss) ** 2)
         elif kind == "height difference":
             sigma = float(levelling_sigma(sigma, length))
         if kind in ("distance", "slope distance") and not value > 0:
             raise self.error(f"a distance must be positive, got {vtok}", lineno, "value")
-        self.net.observations.append(KrummObservation(kind, pts, value, sigma, lineno, from_dh, to_dh))
+        if kind == "position angle" and not 0 <= value <= math.pi:
+            raise self.error(f"a position angle lies between 0 and 180°, got {vtok}", lineno, "value")
+        self.raws.append(_Raw(kind, pts, value, sigma, lineno, tuple(fields[:npts]), section, from_dh, to_dh,
+                              unit, state.get("sigma_unit")))
 
-    def finish(self) -> KrummNetwork:
+    def baseline(self, state: dict, tokens: list[str], lineno: int) -> None:
+        if len(tokens) not in (5, 8, 11):
+            raise self.error(f"[{state['name']}]: expected 'from to dx dy dz' and three standard deviations or the "
+                             "upper triangle of the covariance (c11 c12 c13 c22 c23 c33) (5, 8 or 11 fields), "
+                             f"got {len(tokens)}", lineno)
+        pts = (tokens[0], tokens[1])
+        if pts[0] == pts[1]:
+            raise self.error(f"the same point twice in {' '.join(pts)}", lineno, "to")
+        vals = [self.length(t, lineno, f, state["unit"]) for t, f in zip(tokens[2:5], ("dx", "dy", "dz"))]
+        f2 = LENGTH_UNITS[state["sunit"]] ** 2
+        rest = tokens[5:]
+        if len(rest) == 3:
+            sig = [self.sigma_of(t, state, lineno, f)[0] for t, f in zip(rest, ("sigma_dx", "sigma_dy", "sigma_dz"))]
+            state["cov"] = np.diag(np.square(sig))
+        elif len(rest) == 6:
+            c = [self.number(t, lineno, "covariance") * f2 for t in rest]
+            cov = np.array([[c[0], c[1], c[2]], [c[1], c[3], c[4]], [c[2], c[4], c[5]]])
+            self.check_covariance(cov, lineno, "the baseline covariance")
+            state["cov"] = cov
+        elif state["cov"] is None:
+            raise self.error(f"no covariance on the first line of [{state['name']}] (line {state['header_line']}); "
+                             "later lines may omit it", lineno, "covariance")
+        cov = state["cov"]
+        first = len(self.raws)
+        for k in range(3):
+            self.raws.append(_Raw(VECTOR_KINDS[k], pts, vals[k][0], math.sqrt(cov[k, k]), lineno, ("from", "to"),
+                                  state["name"], unit=vals[k][1], sigma_unit=state["sunit"]))
+        self.baselines.append(((first, first + 1, first + 2), cov.copy(), lineno))
+
+    def correlated_distance(self, state: dict, tokens: list[str], lineno: int) -> None:
+        if len(tokens) < 4:
+            raise self.error("[CorrelatedDistances]: expected 'from to s' and the distance's row of the covariance "
+                             f"matrix [m²], got {len(tokens)} fields", lineno)
+        pts = (tokens[0], tokens[1])
+        if pts[0] == pts[1]:
+            raise self.error(f"the same point twice in {' '.join(pts)}", lineno, "to")
+        value, unit = self.length(tokens[2], lineno, "value", state["unit"])
+        if not value > 0:
+            raise self.error(f"a distance must be positive, got {tokens[2]}", lineno, "value")
+        f2 = LENGTH_UNITS[state["sunit"]] ** 2
+        row = [self.number(t, lineno, "covariance") * f2 for t in tokens[3:]]
+        self.raws.append(_Raw("distance", pts, value, math.nan, lineno, ("from", "to"), "CorrelatedDistances",
+                              unit=unit, sigma_unit=state["sunit"]))
+        self.correlated[state["header_line"]].append((len(self.raws) - 1, row, lineno))
+
+    def check_covariance(self, cov: np.ndarray, line: int, what: str, field_: str = "covariance") -> None:
+        if not np.all(np.isfinite(cov)):
+            raise self.error(f"{what} has non-finite entries", line, field_)
+        if np.any(np.diag(cov) <= 0):
+            raise self.error(f"{what} has a variance that is not positive", line, field_)
+        eig = np.linalg.eigvalsh(cov)
+        if not eig.min() > 1e-12 * eig.max():
+            raise self.error(f"{what} is not positive definite (smallest eigenvalue {eig.min():.3g})", line, field_)
+
+    def matrix(self, rows: list[list[float]], lines: list[int], what: str) -> np.ndarray:
+        """A covariance matrix from its rows: lower triangle, upper triangle or full."""
+        n = len(rows)
+        lens = [len(r) for r in rows]
+        A = np.zeros((n, n))
+        if all(ln == k + 1 for k, ln in enumerate(lens)):
+            for k, r in enumerate(rows):
+                A[k, :k + 1] = r
+            A = np.tril(A) + np.tril(A, -1).T
+        elif all(ln == n - k for k, ln in enumerate(lens)):
+            for k, r in enumerate(rows):
+                A[k, k:] = r
+            A = np.triu(A) + np.triu(A, 1).T
+        elif all(ln == n for ln in lens):
+            A = np.array(rows, dtype=float)
+            scale = float(np.abs(np.diag(A)).max(initial=0.0))
+            bad = np.argwhere(np.abs(A - A.T) > 1e-12 * scale)
+            if bad.size:
+                i, j = bad[0]
+                raise self.error(f"{what} is not symmetric (entry {i + 1},{j + 1} = {A[i, j]:g}, "
+                                 f"entry {j + 1},{i + 1} = {A[j, i]:g})", lines[max(i, j)], "covariance")
+        else:
+            raise self.error(f"{what}: rows of {lens} values fit no covariance matrix of {n} rows (lower triangle: "
+                             f"1, 2, …, {n}; upper triangle: {n}, …, 1; full: {n} each)", lines[0], "covariance")
+        self.check_covariance(A, lines[0], what)
+        return A
+
+    # -- the checks that need the whole file ---------------------------------------
+    def finish(self) -> None:
         net = self.net
-        if not self.coords:
-            raise InputError("no [Coordinates] section (or it is empty)", file=self.path)
-        if not net.observations:
-            raise InputError("no observations", file=self.path)
-        net.dimension = max(self.dims)
+        if not self.coords and not self.opaque:
+            self.problems.append((None, None, "no [Coordinates] section (or it is empty)"))
+        if not self.raws and not self.dyn_rows and not self.observation_problem and not self.ref_azimuths:
+            self.problems.append((None, None, "no observations"))
+        net.dimension = max(self.dims, default=0)
         net.ids = list(self.coords)
-        net.coordinates = np.array([self.coords[p][0] for p in net.ids], dtype=float)
+        net.coordinates = (np.array([self.coords[p][0] for p in net.ids], dtype=float) if net.ids
+                           else np.zeros((0, 3)))
+        self.resolve_reference_azimuths()
+        unknown_points = False
+        for r in self.raws:
+            for p, f in zip(r.points, r.fields):
+                if p not in self.coords and p not in self.opaque:
+                    self.note(self.error(f"point {p!r} is not in [Coordinates]", r.line, f))
+                    unknown_points = True
+                    break
+            unknown_points |= any(p not in self.coords for p in r.points)
+        if self.opaque:
+            return  # the coordinates were refused: nothing below could be checked
+        net.observations = [KrummObservation(r.kind, r.points, r.value, r.sigma, r.line, r.from_dh, r.to_dh,
+                                             r.unit, r.sigma_unit, r.note) for r in self.raws]
+        for members, cov, line in self.baselines:
+            net.clusters.append(KrummCluster(members, cov, line))
+        self.correlated_clusters()
+        self.resolve_datum()
+        self.resolve_restrictions()
+        net.extra_unknowns = [self.extra[k] for k in ("scale", "additive constant") if k in self.extra]
+        if net.extra_unknowns and not any(o.kind in CALIBRATED_KINDS for o in net.observations):
+            e = net.extra_unknowns[0]
+            self.note(self.error(f"a {e.name} of distances and height differences is estimated, but the network "
+                                 "observes neither", e.line))
+        if not unknown_points:
+            self.check_components()
+
+    def resolve_reference_azimuths(self) -> None:
+        """Angles to reference points become azimuths (see the module text)."""
+        for r in self.raws:
+            if r.kind == "direction" and (r.points[0], r.points[1]) in self.ref_azimuths:
+                self.note(self.error(f"a direction to the reference point {r.points[1]!r} (errorless azimuth on "
+                                     f"line {self.ref_azimuths[r.points[:2]][1]}) is not supported; observe it as an "
+                                     "angle", r.line, "target"))
+                r.fields = ()
+            if r.kind != "angle":
+                continue
+            s, b, f = r.points
+            rb, rf = (s, b) in self.ref_azimuths, (s, f) in self.ref_azimuths
+            if rb and rf:
+                self.note(self.error(f"both sights of the angle {s}-{b}-{f} go to reference points", r.line, "value"))
+                r.fields = ()
+                continue
+            if not (rb or rf):
+                continue
+            ref = b if rb else f
+            if ref in self.coords:
+                continue  # reported with the azimuth below
+            alpha, aline, atok = self.ref_azimuths[(s, ref)]
+            value = alpha + r.value if rb else alpha - r.value
+            r.note = (f"angle {s}-{b}-{f} (line {r.line}) to the reference point {ref}, oriented by the errorless "
+                      f"azimuth {s}→{ref} = {atok} (line {aline})")
+            r.kind, r.value = "azimuth", value % (2.0 * math.pi)
+            r.points, r.fields = ((s, f), ("station", "foresight")) if rb else ((s, b), ("station", "backsight"))
+        for (s, t), (alpha, line, tok) in self.ref_azimuths.items():
+            if t in self.coords:
+                self.note(self.error(f"no standard deviation for the azimuth {s}→{t}: an azimuth without one is "
+                                     "errorless, and only orients angles to a reference point without coordinates; "
+                                     f"{t!r} has coordinates", line, "sigma"))
+            elif s not in self.coords and s not in self.opaque:
+                self.note(self.error(f"point {s!r} is not in [Coordinates]", line, "from"))
+
+    def correlated_clusters(self) -> None:
+        net = self.net
+        for header, rows in self.correlated.items():
+            if not rows:
+                continue
+            try:
+                cov = self.matrix([r for _, r, _ in rows], [ln for _, _, ln in rows],
+                                  f"the covariance of [CorrelatedDistances] (line {header})")
+            except InputError as exc:
+                self.note(exc)
+                continue
+            idx = tuple(i for i, _, _ in rows)
+            for k, i in enumerate(idx):
+                o = net.observations[i]
+                net.observations[i] = KrummObservation(o.kind, o.points, o.value, math.sqrt(cov[k, k]), o.line,
+                                                       o.from_dh, o.to_dh, o.unit, o.sigma_unit, o.note)
+            net.clusters.append(KrummCluster(idx, cov, rows[0][2]))
+
+    def name_of(self, name: str, line: int, what: str) -> list[tuple[str, str]]:
+        """(point, component) pairs a datum or restriction name stands for."""
+        comps = self.net.components
+        letters = ["z" if c == "H" else c for c in comps]
+        as_comp = len(name) > 1 and name[0] in "xyzhXYZH" and name[1:] in self.coords
+        as_point = name in self.coords
+        if as_comp and as_point:
+            raise self.error(f"{name!r} is ambiguous: a point, and component {name[0]} of point {name[1:]!r}",
+                             line, name)
+        if as_point:
+            return [(name, c) for c in letters]
+        if as_comp:
+            c = {"h": "z"}.get(name[0].lower(), name[0].lower())
+            if c not in letters:
+                raise self.error(f"component {c} of point {name[1:]!r} does not exist in this "
+                                 f"{self.net.dimension}-D network", line, what)
+            return [(name[1:], c)]
+        raise self.error(f"{name!r} names no point of [Coordinates] (expected e.g. xA, yA, or a point id)",
+                         line, name)
+
+    def resolve_datum(self) -> None:
+        net = self.net
+        seen: dict[tuple[str, str], tuple[str, int]] = {}
+        for mode, name, line in self.datum_names:
+            try:
+                pairs = self.name_of(name, line, "Datum")
+            except InputError as exc:
+                self.note(exc)
+                continue
+            for p, c in pairs:
+                if (p, c) in seen and seen[(p, c)][0] != mode:
+                    self.note(self.error(f"{c}{p} is both {seen[(p, c)][0]} (line {seen[(p, c)][1]}) and {mode}",
+                                         line, name))
+                seen.setdefault((p, c), (mode, line))
+                (net.fixed if mode == "fix" else net.free).setdefault(p, set()).add(c)
+        if not self.dyn_rows:
+            if self.dyn_declared:
+                self.note(self.error("dyn is followed by no coordinate rows ('name sigma' or rows of a covariance "
+                                     "matrix)", self.dyn_declared, "dyn"))
+            return
+        if net.free:
+            self.note(self.error("a weighted (dyn) datum cannot be combined with free datum points",
+                                 self.dyn_rows[0][2], "dyn"))
+            return
+        rows: list[tuple[str, str, list[float], int]] = []
+        complete = True
+        for name, vals, line in self.dyn_rows:
+            try:
+                pairs = self.name_of(name, line, "Datum")
+            except InputError as exc:
+                self.note(exc)
+                complete = False
+                continue
+            if len(pairs) > 1 and len(vals) > 1:
+                self.note(self.error(f"dyn: a covariance row must name one component (e.g. x{name}, y{name}), "
+                                     f"not the point {name!r}", line, name))
+                complete = False
+                continue
+            for p, c in pairs:
+                if (p, c) in seen:
+                    self.note(self.error(f"{c}{p} is both {seen[(p, c)][0]} (line {seen[(p, c)][1]}) and dyn",
+                                         line, name))
+                    complete = False
+                    continue
+                seen[(p, c)] = ("dyn", line)
+                rows.append((p, c, vals, line))
+        if not complete:
+            return
+        col = {"x": 0, "y": 1, "z": 2}
+        if all(len(v) == 1 for _, _, v, _ in rows):
+            for p, c, (s,), line in rows:
+                if s < 0:
+                    self.note(self.error(f"dyn: standard deviation must not be negative, got {s:g}", line, "sigma"))
+                elif s == 0:
+                    net.fixed.setdefault(p, set()).add(c)
+                else:
+                    value = self.coords[p][0][col[c]]
+                    net.observations.append(KrummObservation(f"coordinate {c}", (p,), value, s, line,
+                                                             unit="m", sigma_unit="m"))
+            return
+        try:
+            cov = self.matrix([v for _, _, v, _ in rows], [ln for _, _, _, ln in rows],
+                              "the covariance matrix of the dyn datum")
+        except InputError as exc:
+            self.note(exc)
+            return
+        first = len(net.observations)
+        for k, (p, c, _, line) in enumerate(rows):
+            value = self.coords[p][0][col[c]]
+            net.observations.append(KrummObservation(f"coordinate {c}", (p,), value, math.sqrt(cov[k, k]), line,
+                                                     unit="m", sigma_unit="m"))
+        net.clusters.append(KrummCluster(tuple(range(first, first + len(rows))), cov, rows[0][3]))
+
+    def resolve_restrictions(self) -> None:
+        for text, line, tree, names in self.restrictions:
+            targets = []
+            for nm in names:
+                try:
+                    pairs = self.name_of(nm, line, "expression")
+                except InputError as exc:
+                    self.note(self.error(f"restriction {text!r}: {exc.reason}", line, "expression"))
+                    break
+                if len(pairs) != 1 or nm in self.coords:
+                    self.note(self.error(f"restriction {text!r}: {nm!r} is a point, not a coordinate (write "
+                                         f"x{nm}, y{nm}, …)", line, "expression"))
+                    break
+                targets.append(pairs[0])
+            else:
+                self.net.conditions.append(KrummCondition(text, line, tuple(names), tuple(targets), tree))
+
+    def check_components(self) -> None:
+        net = self.net
         comps = net.components
         col = {"x": 0, "y": 1, "z": 2, "H": 2}
         needed = observed_components(net)
         for i, p in enumerate(net.ids):
             xyz, line = self.coords[p]
+            if p in self.broken:
+                continue
             for k, c in enumerate(comps):
                 if needed[i, k] and math.isnan(xyz[col[c]]):
-                    raise self.error(f"point {p!r} needs component {c} in this {net.dimension}-D network", line, c)
-        lines = self.datum_lines
-        allowed = {"x", "y", "z"} if net.dimension == 3 else {"z"} if net.dimension == 1 else (
-            {"x", "y", "z"} if "H" in comps else {"x", "y"})
-        for d in (net.fixed, net.free):
-            for p, cs in d.items():
-                bad = cs - allowed
-                if bad:
-                    raise self.error(f"component {sorted(bad)[0]} of point {p!r} does not exist in this "
-                                     f"{net.dimension}-D network", lines.get(p, net.datum_line or 0), "Datum")
-        return net
+                    self.note(self.error(f"point {p!r} needs component {c} in this {net.dimension}-D network",
+                                         line, c))
 
 
 def read_krumm(path: str | Path, *, distance_sigma_model: DistanceSigmaModel = "auto") -> KrummNetwork:
@@ -526,7 +1361,7 @@ def read_krumm(path: str | Path, *, distance_sigma_model: DistanceSigmaModel = "
     Raises
     ------
     InputError
-        Naming file, line and field.
+        Naming file, line and field; every problem of the file in one message.
     """
     path = str(path)
     data = read_input(path, "network file")
@@ -542,33 +1377,62 @@ def read_krumm(path: str | Path, *, distance_sigma_model: DistanceSigmaModel = "
 
 # -- the least-squares problem ------------------------------------------------------
 
-#: Names of the groups built for each observation kind.
+#: Names of the groups built for the uncorrelated observations of each kind.
 GROUP_NAMES = {"distance": "distances", "slope distance": "slope distances", "direction": "directions",
                "angle": "angles", "azimuth": "azimuths", "vertical angle": "vertical angles",
-               "zenith angle": "zenith angles", "height difference": "height differences"}
+               "zenith angle": "zenith angles", "height difference": "height differences",
+               "position angle": "position angles",
+               "trigonometric height difference": "trigonometric height differences",
+               "coordinate x": "observed coordinates x", "coordinate y": "observed coordinates y",
+               "coordinate z": "observed coordinates z",
+               "vector dx": "coordinate differences dx", "vector dy": "coordinate differences dy",
+               "vector dz": "coordinate differences dz"}
+#: Names of the groups of clusters, by the kinds of their members.
+CLUSTER_GROUP_NAMES = {"vector": "baselines", "coordinate": "correlated coordinates",
+                       "distance": "correlated distances"}
 
 
 _HORIZONTAL = {"distance", "direction", "angle", "azimuth"}
-_SPATIAL = {"slope distance", "vertical angle", "zenith angle"}
+_SPATIAL = {"slope distance", "vertical angle", "zenith angle", "position angle"}
+_HEIGHT = {"height difference", "trigonometric height difference"}
+
+
+def _letter_index(components: tuple[str, ...]) -> dict[str, int]:
+    """Position of components x, y, z (z: the height) in a point block."""
+    out = {c: i for i, c in enumerate(components) if c in ("x", "y", "z")}
+    if "H" in components:
+        out["z"] = components.index("H")
+    return out
 
 
 def observed_components(network: KrummNetwork) -> np.ndarray:
-    """Which point components some observation depends on, shape
-    (n_points, len(components)): x, y for horizontal observations, all three
-    for slope distances and vertical or zenith angles, the height for
-    levelling. The others are not unknowns of the problem."""
+    """Which point components some observation or restriction depends on,
+    shape (n_points, len(components)): x, y for horizontal observations, all
+    three for slope distances, vertical, zenith and position angles, the height
+    for levelled and trigonometric height differences, the component of an
+    observed coordinate or of a baseline component, and the coordinates named
+    in a restriction. The others are not unknowns of the problem."""
     comps = network.components
     pos = {p: i for i, p in enumerate(network.ids)}
+    li = _letter_index(comps)
     out = np.zeros((len(network.ids), len(comps)), dtype=bool)
-    hk = comps.index("H") if "H" in comps else len(comps) - 1
+    hk = li.get("z", len(comps) - 1)
     for o in network.observations:
         rows = [pos[p] for p in o.points]
         if o.kind in _HORIZONTAL:
             out[rows, 0] = out[rows, 1] = True
         elif o.kind in _SPATIAL:
             out[rows, :3] = True
-        else:
+        elif o.kind in _HEIGHT:
             out[rows, hk] = True
+        elif o.kind in VECTOR_KINDS or o.kind in COORDINATE_KINDS:
+            letter = o.kind[-1]
+            if letter in li:
+                out[rows, li[letter]] = True
+    for cond in network.conditions:
+        for p, c in cond.targets:
+            if c in li:
+                out[pos[p], li[c]] = True
     return out
 
 
@@ -576,24 +1440,38 @@ def datum_defect(network: KrummNetwork) -> dict:
     """The similarity transformations a free network's observations leave
     undetermined, as keyword arguments of :meth:`Problem.set_inner_constraints`.
 
-    Translations always; in 2-D the rotation unless an azimuth is observed and
-    the scale unless a distance is; in 3-D the rotation about Z unless an
-    azimuth is, those about X and Y unless something refers to the vertical
-    (horizontal distances, angles, directions, vertical or zenith angles,
-    height differences), the scale unless a length is observed (distances,
-    height differences). The solver checks the result against the rank of the
+    Translations always (none with observed coordinates, which leave no
+    defect at all: ``dyn`` and ``free`` are not combined); in 2-D the rotation
+    unless an azimuth is observed and the scale unless a distance is; in 3-D
+    the rotation about Z unless an azimuth or a baseline is, those about X and
+    Y unless something refers to the vertical (horizontal distances, angles,
+    directions, vertical or zenith angles, height differences) or a baseline
+    is observed, the scale unless a length is observed (distances, height
+    differences, baselines). An estimated scale of the distances makes their
+    lengths no scale. The solver checks the result against the rank of the
     normal equations.
     """
     kinds = network.kinds()
+    lengths = {"distance", "slope distance", "height difference", "trigonometric height difference"}
+    if any(e.name == "scale" for e in network.extra_unknowns):
+        lengths -= set(CALIBRATED_KINDS)
+    baselines = bool(kinds & set(VECTOR_KINDS))
+    scale = not (kinds & lengths) and not baselines
     if network.dimension == 1:
-        return {"translation": True, "rotation": False, "scale": False}
+        return {"translation": True, "rotation": False, "scale": scale and bool(kinds & _HEIGHT)}
     if network.dimension == 2:
-        return {"translation": (0, 1), "rotation": "azimuth" not in kinds,
-                "scale": "distance" not in kinds}
-    vertical = kinds & {"distance", "angle", "direction", "vertical angle", "zenith angle", "height difference"}
-    rot = tuple(a for a, keep in ((0, not vertical), (1, not vertical), (2, "azimuth" not in kinds)) if keep)
-    return {"translation": True, "rotation": rot or False,
-            "scale": not (kinds & {"distance", "slope distance", "height difference"})}
+        return {"translation": (0, 1), "rotation": "azimuth" not in kinds, "scale": scale}
+    vertical = baselines or kinds & {"distance", "angle", "direction", "vertical angle", "zenith angle",
+                                     "height difference", "trigonometric height difference"}
+    about_z = "azimuth" not in kinds and not baselines
+    rot = tuple(a for a, keep in ((0, not vertical), (1, not vertical), (2, about_z)) if keep)
+    return {"translation": True, "rotation": rot or False, "scale": scale}
+
+
+def _label(o: KrummObservation) -> str:
+    if o.kind in COORDINATE_KINDS:
+        return f"{o.kind[-1]}{o.points[0]}"
+    return ("-" if o.kind in ("angle", "position angle") else "→").join(o.points)
 
 
 def krumm_problem(network: KrummNetwork) -> Problem:
@@ -602,38 +1480,58 @@ def krumm_problem(network: KrummNetwork) -> Problem:
     Parameter sets: ``"points"`` (one block per point of ``[Coordinates]``,
     components :attr:`KrummNetwork.components`, ids as in the file; the
     ``fix`` components of ``[Datum]`` and the components no observation
-    depends on (:func:`observed_components`) are held fixed) and, with directions, ``"orientations"`` (one block per
-    station, component ``"o"`` [rad], initial values from
-    ``[ApproximateOrientation]`` or from the approximate coordinates).
-    With ``free`` in ``[Datum]`` the free points are the datum points of
-    inner constraints (minimum trace; the defect from :func:`datum_defect`).
-    One observation group per kind, named as in :data:`GROUP_NAMES`.
+    depends on (:func:`observed_components`) are held fixed); with directions,
+    ``"orientations"`` (one block per station, component ``"o"`` [rad],
+    initial values from ``[ApproximateOrientation]`` or from the approximate
+    coordinates); with extra unknowns, ``"calibration"`` (blocks ``"scale"``
+    and/or ``"additive constant"`` [m], component ``"value"``).
+
+    Groups: the uncorrelated observations of each kind in one group, named as
+    in :data:`GROUP_NAMES`; the clusters with members of the same kinds in
+    one group of multi-component members with their full covariance, named as
+    in :data:`CLUSTER_GROUP_NAMES` (``"baselines"``: members ``dx, dy, dz``).
+    Member ids end in ``"(line N)"``. Restrictions are hard conditions
+    (:meth:`Problem.add_condition`, named ``"restriction (line N)"``). With
+    ``free`` in ``[Datum]`` the free points are the datum points of inner
+    constraints (minimum trace; the defect from :func:`datum_defect`).
     """
     net = network
     comps = net.components
     col = {"H": 2, "x": 0, "y": 1, "z": 2}
+    li = _letter_index(comps)
     pos = {p: i for i, p in enumerate(net.ids)}
     values = net.coordinates[:, [col[c] for c in comps]].copy()
     letter = {"x": "x", "y": "y", "z": "z", "H": "z"}
     fixed = np.array([[letter[c] in net.fixed.get(p, set()) for c in comps] for p in net.ids], dtype=bool)
-    fixed |= ~observed_components(net)
+    fixed = fixed.reshape(len(net.ids), len(comps)) | ~observed_components(net)
     values = np.where(np.isnan(values), 0.0, values)
     problem = Problem(sigma0=net.sigma0)
     problem.add_parameters("points", values, ids=net.ids, components=comps, fixed=fixed)
-    hcomp = comps.index("H") if "H" in comps else len(comps) - 1
+    hcomp = li.get("z", len(comps) - 1)
 
-    by_kind: dict[str, list[KrummObservation]] = {}
-    for o in net.observations:
-        by_kind.setdefault(o.kind, []).append(o)
-    stations: list[str] = []
-    for kind, obs in by_kind.items():
-        idx = [np.array([pos[o.points[k]] for o in obs], dtype=np.intp) for k in range(len(obs[0].points))]
-        val = np.array([o.value for o in obs])
-        sig = np.array([o.sigma for o in obs])
-        ids = [("-" if kind == "angle" else "→").join(o.points) + f" (line {o.line})" for o in obs]
-        name = GROUP_NAMES[kind]
-        fdh = np.array([o.from_dh for o in obs])
-        tdh = np.array([o.to_dh for o in obs])
+    obs = net.observations
+    directions = [o for o in obs if o.kind == "direction"]
+    stations = list(dict.fromkeys(o.points[0] for o in directions))
+    spos = {s: k for k, s in enumerate(stations)}
+    if directions:
+        idx = np.array([pos[o.points[0]] for o in directions]), np.array([pos[o.points[1]] for o in directions])
+        o0 = approximate_orientations(values, idx[0], idx[1], np.array([spos[o.points[0]] for o in directions]),
+                                      np.array([o.value for o in directions]), len(stations))
+        for s, k in spos.items():
+            if s in net.orientations:
+                o0[k, 0] = net.orientations[s]
+        problem.add_parameters("orientations", o0, ids=stations, components=("o",))
+    extra = {e.name: k for k, e in enumerate(net.extra_unknowns)}
+    if extra:
+        problem.add_parameters("calibration", np.array([[e.value] for e in net.extra_unknowns]),
+                               ids=[e.name for e in net.extra_unknowns], components=("value",))
+
+    def scalar_group(kind: str, members: list[KrummObservation], name: str, ids: list[str]) -> ObservationGroup:
+        idx = [np.array([pos[o.points[k]] for o in members], dtype=np.intp) for k in range(len(members[0].points))]
+        val = np.array([o.value for o in members])
+        sig = np.array([o.sigma for o in members])
+        fdh = np.array([o.from_dh for o in members])
+        tdh = np.array([o.to_dh for o in members])
         if kind == "distance":
             g = horizontal_distance_group(idx[0], idx[1], val, sig, name=name, ids=ids)
         elif kind == "slope distance":
@@ -642,22 +1540,70 @@ def krumm_problem(network: KrummNetwork) -> Problem:
             g = azimuth_group(idx[0], idx[1], val, sig, name=name, ids=ids)
         elif kind == "angle":
             g = horizontal_angle_group(idx[0], idx[1], idx[2], val, sig, name=name, ids=ids)
+        elif kind == "position angle":
+            g = position_angle_group(idx[0], idx[1], idx[2], val, sig, name=name, ids=ids)
         elif kind in ("vertical angle", "zenith angle"):
             g = vertical_angle_group(idx[0], idx[1], val, sig, zenith=kind == "zenith angle",
                                      from_dh=fdh, to_dh=tdh, name=name, ids=ids)
         elif kind == "height difference":
             g = height_difference_group(idx[0], idx[1], val, sig, component=hcomp, name=name, ids=ids)
-        else:  # direction: one set per station
-            stations = list(dict.fromkeys(o.points[0] for o in obs))
-            spos = {s: k for k, s in enumerate(stations)}
-            kset = np.array([spos[o.points[0]] for o in obs], dtype=np.intp)
-            o0 = approximate_orientations(values, idx[0], idx[1], kset, val, len(stations))
-            for s, k in spos.items():
-                if s in net.orientations:
-                    o0[k, 0] = net.orientations[s]
-            problem.add_parameters("orientations", o0, ids=stations, components=("o",))
+        elif kind == "trigonometric height difference":
+            # (H_to + h_t) − (H_from + h_i) observed: the marks' difference is ℓ + h_i − h_t.
+            g = height_difference_group(idx[0], idx[1], val + fdh - tdh, sig, component=hcomp, name=name, ids=ids)
+        elif kind in VECTOR_KINDS:
+            g = coordinate_difference_group(idx[0], idx[1], li[kind[-1]], val, sig, name=name, ids=ids)
+        elif kind in COORDINATE_KINDS:
+            g = coordinate_group(idx[0], li[kind[-1]], val, sig, name=name, ids=ids)
+        elif kind == "direction":
+            kset = np.array([spos[o.points[0]] for o in members], dtype=np.intp)
             g = direction_group(idx[0], idx[1], kset, val, sig, name=name, ids=ids)
-        problem.add_observations(g)
+        else:  # pragma: no cover - the reader makes no other kinds
+            raise ValueError(f"unknown observation kind {kind!r}")
+        if extra and kind in CALIBRATED_KINDS:
+            sign = np.sign(val) if kind == "height difference" else 1.0
+            g = calibrated_group(g, scale=("calibration", extra["scale"]) if "scale" in extra else None,
+                                 constant=(("calibration", extra["additive constant"])
+                                           if "additive constant" in extra else None), sign=sign)
+        return g
+
+    in_cluster = {i for c in net.clusters for i in c.members}
+    by_kind: dict[str, list[KrummObservation]] = {}
+    for i, o in enumerate(obs):
+        if i not in in_cluster:
+            by_kind.setdefault(o.kind, []).append(o)
+    for kind, members in by_kind.items():
+        ids = [f"{_label(o)} (line {o.line})" for o in members]
+        problem.add_observations(scalar_group(kind, members, GROUP_NAMES[kind], ids))
+
+    by_signature: dict[tuple[str, ...], list[KrummCluster]] = {}
+    for c in net.clusters:
+        by_signature.setdefault(tuple(obs[i].kind for i in c.members), []).append(c)
+    used_names = {g.name for g in problem.groups}
+    for signature, clusters in by_signature.items():
+        family = {k.split()[0] for k in signature}
+        base = CLUSTER_GROUP_NAMES.get(family.pop(), "correlated observations") if len(family) == 1 \
+            else "correlated observations"
+        name, k = base, 2
+        while name in used_names:
+            name, k = f"{base} {k}", k + 1
+        used_names.add(name)
+        ids = [(f"{'→'.join(obs[c.members[0]].points)}" if signature == VECTOR_KINDS
+                else ", ".join(_label(obs[i]) for i in c.members)) + f" (line {c.line})" for c in clusters]
+        parts = [scalar_group(kind, [obs[c.members[j]] for c in clusters], f"{name} [{j}]", ids)
+                 for j, kind in enumerate(signature)]
+        comps_ = (("dx", "dy", "dz") if signature == VECTOR_KINDS
+                  else tuple(_label(obs[i]) for i in clusters[0].members) if len(clusters) == 1
+                  else tuple(f"{j + 1}" for j in range(len(signature))))
+        cov = np.stack([c.covariance for c in clusters])
+        problem.add_observations(stack_groups(parts, cov, name=name, ids=ids, components=comps_))
+
+    for cond in net.conditions:
+        params = [("points", pos[p], li[c]) for p, c in cond.targets]
+        if all(fixed[b, k] for _, b, k in params):
+            raise InputError(f"restriction {cond.text!r} reads only fixed coordinates "
+                             f"({', '.join(cond.names)}): it constrains no unknown", file=net.path, line=cond.line,
+                             field="expression")
+        problem.add_condition(Condition(f"restriction (line {cond.line})", params, cond.evaluate))
 
     if net.free:
         need = {letter[c] for c in comps if not (c == "H" and net.dimension == 2)}
