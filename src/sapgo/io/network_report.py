@@ -1,35 +1,66 @@
-"""Report of a geodetic network adjustment (``sapgo network``): σ0 and its
-test, adjusted coordinates ± σ with error ellipses, Wong's validity test."""
+"""Report of a geodetic network adjustment (``sapgo network``), in the order
+of GNU Gama's gama-local text output:
+
+1. the verdict ladder (sapgo's own first line: may the σ be trusted?);
+2. general parameters — coordinates adjusted and fixed, observations by kind,
+   observations, unknowns, datum defect and redundancy, σ0 a priori and m0,
+   ``[pvv]``, the χ² test of m0/σ0 with its interval, the largest
+   standardized residual with its critical value;
+3. adjusted coordinates — approximate value, correction, adjusted value, σ;
+   orientation unknowns;
+4. mean errors and error ellipses — point error ``mp = √(σx² + σy²)``,
+   ``mxy = mp/√2``, standard ellipse (a, b, bearing) and the confidence
+   ellipse at the chosen probability (a', b' = k a, k b, with k stated); in
+   3-D the error ellipsoids too;
+5. relative error ellipses of every pair of points joined by an observation;
+6. residuals — every observation: points, observed value in the file's unit,
+   residual ``v = adjusted − observed`` and σ in the unit of the file's σ,
+   standardized residual, redundancy number in %, minimal detectable bias,
+   flag;
+7. outliers and reliability — the outlier test, the reliability summary and,
+   if asked for, the data-snooping sequence.
+
+σ of coordinates and ellipses are a posteriori (``m0² N⁻¹``), so the
+confidence factor is ``k = √(d F(d, r, p))`` (GNU Gama's with m0 a
+posteriori); with zero redundancy they equal the a priori ones and
+``k = √χ²_d(p)``. Lengths of coordinates in metres, their σ, corrections and
+ellipses in millimetres, bearings in degrees from north (x east, y north).
+"""
 
 from __future__ import annotations
 
+import bisect
 import io
+import math
+import re
 from typing import Any
 
 import numpy as np
 
 from .. import __version__
+from ..errors import SapgoError
 from ..lsq import LeastSquaresResult
 from ..statistics import variance_factor_test
-from .krumm import ANGLE_UNITS, LENGTH_UNITS, KrummNetwork
+from ..statistics._ellipses import (
+    confidence_ellipses,
+    confidence_factor,
+    connected_pairs,
+    error_ellipses,
+    error_ellipsoids,
+    relative_covariances,
+)
+from ..statistics._reliability import reliability
+from .krumm import ANGLE_UNITS, GROUP_NAMES, LENGTH_UNITS, KrummNetwork
 from .report import verdict_lines
 
+__all__ = ["error_ellipses", "network_summary", "network_text_report", "network_weak_geometry",
+           "observation_units"]
 
-def error_ellipses(cov2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Semi-axes and orientation of 2×2 covariances (x east, y north).
-
-    Returns
-    -------
-    a, b : ndarray, shape (n,)
-        Semi-major and semi-minor axes (1σ) [m].
-    bearing : ndarray, shape (n,)
-        Bearing of the major axis, clockwise from north, in [0, π) [rad].
-    """
-    w, V = np.linalg.eigh(cov2)
-    a, b = np.sqrt(np.maximum(w[:, 1], 0.0)), np.sqrt(np.maximum(w[:, 0], 0.0))
-    major = V[:, :, 1]
-    bearing = np.mod(np.arctan2(major[:, 0], major[:, 1]), np.pi)
-    return a, b, bearing
+#: Default confidence probability of the ellipses (GNU Gama's ``conf-pr``).
+CONFIDENCE = 0.95
+_MM = 1e-3
+_KIND_OF_GROUP = {v: k for k, v in GROUP_NAMES.items()}
+_LINE = re.compile(r"\(line (\d+)\)\s*$")
 
 
 def network_weak_geometry(res: LeastSquaresResult) -> list[str]:
@@ -39,41 +70,273 @@ def network_weak_geometry(res: LeastSquaresResult) -> list[str]:
     return weak_geometry(res, stations=None, points="points", condition_limit=np.inf)
 
 
-def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[str] | None = None) -> dict[str, Any]:
-    """Everything the report shows; lengths in metres, angles in degrees.
-    ``geometry``: weak directions in words (default: found by
-    :func:`sapgo.bundle.weak_geometry`)."""
+# -- units of the file's sections ------------------------------------------------------
+
+_ANGULAR_KINDS = {"direction", "angle", "azimuth", "vertical angle", "zenith angle", "position angle"}
+_ANGULAR_SECTIONS = {"Directions", "Direction", "Angles", "Winkel", "Azimuth", "Azimuths", "GridBearings",
+                     "VerticalAngles", "ZenithAngles"}
+
+
+def _units_of_header(name: str, units: list[str]) -> tuple[str, str]:
+    # The defaults of the Krumm reader: gon (dms: σ in seconds) and metres.
+    if name in _ANGULAR_SECTIONS:
+        unit = units[0] if units else "gon"
+        sunit = units[1] if len(units) > 1 else ("s" if unit == "dms" else unit)
+        return unit, sunit
+    unit = units[0] if units else "m"
+    return unit, units[1] if len(units) > 1 else unit
+
+
+def observation_units(net: KrummNetwork) -> dict[int, tuple[str, str]]:
+    """Unit of the value and of the σ of every observation line, as the
+    file's section headers declare them (``[Winkel,dms,s]`` → ``("dms",
+    "s")``; the reader's defaults otherwise: gon, m), by line number.
+
+    The observations themselves are held in SI units; the headers are read
+    again from ``net.path`` (an observation that carries ``unit`` and
+    ``sigma_unit`` attributes is taken at its word). Lines whose file cannot be
+    read get the defaults of their kind.
+    """
+    headers: list[tuple[int, str, list[str]]] = []
+    try:
+        from .files import read_input, split_lines
+        text = read_input(net.path, "network file").decode("utf-8").lstrip("\ufeff")
+        for lineno, raw in enumerate(split_lines(text), start=1):
+            cut = min([i for i in (raw.find("%"), raw.find("#")) if i >= 0], default=len(raw))
+            line = raw[:cut].strip()
+            if line.startswith("[") and line.endswith("]"):
+                parts = [p.strip() for p in line[1:-1].split(",")]
+                headers.append((lineno, parts[0], parts[1:]))
+    except (SapgoError, OSError, UnicodeDecodeError):
+        headers = []
+    starts = [h[0] for h in headers]
+    out = {}
+    for o in net.observations:
+        given = (getattr(o, "unit", None), getattr(o, "sigma_unit", None))
+        if given[0] and given[1]:
+            out[o.line] = (str(given[0]), str(given[1]))
+            continue
+        k = bisect.bisect_right(starts, o.line) - 1
+        if k >= 0:
+            out[o.line] = _units_of_header(headers[k][1], headers[k][2])
+        else:
+            out[o.line] = ("gon", "gon") if o.kind in _ANGULAR_KINDS else ("m", "m")
+    return out
+
+
+def _factor(unit: str) -> float:
+    if unit == "dms":
+        return ANGLE_UNITS["deg"]
+    return {**LENGTH_UNITS, **ANGLE_UNITS}.get(unit, 1.0)
+
+
+def _dms(value_deg: float, decimals: int) -> str:
+    sign = "-" if value_deg < 0 else ""
+    s_total = round(abs(value_deg) * 3600.0, decimals)
+    d, rest = divmod(s_total, 3600.0)
+    m, s = divmod(rest, 60.0)
+    return f"{sign}{int(d)}°{int(m):02d}'{s:0{3 + decimals if decimals else 2}.{decimals}f}\""
+
+
+def _decimals(sigma: np.ndarray, extra: int = 0) -> int:
+    """Decimals that show the smallest σ to three significant digits."""
+    s = sigma[np.isfinite(sigma) & (sigma > 0)]
+    if not s.size:
+        return 4
+    return int(np.clip(2 - math.floor(math.log10(float(s.min()))) + extra, 0, 8))
+
+
+# -- the summary -------------------------------------------------------------------------
+
+def _observations_of_rows(net: KrummNetwork, res: LeastSquaresResult) -> list:
+    """The :class:`KrummObservation` of every scalar observation of the
+    problem (None where none is found), in the engine's order: a scalar group's
+    member by the line in its id, a correlated cluster's component by the
+    cluster's line and the component's position in it."""
+    by_line = {o.line: o for o in net.observations}
+    clusters = {c.line: c for c in getattr(net, "clusters", [])}
+    out = []
+    for g in res.problem.groups:
+        n, m = g.observed.shape
+        for gid in g.ids:
+            hit = _LINE.search(str(gid))
+            line = int(hit.group(1)) if hit else None
+            if m == 1:
+                out.append(by_line.get(line))
+                continue
+            c = clusters.get(line)
+            out.extend(net.observations[c.members[j]] if c is not None and j < len(c.members) else None
+                       for j in range(m))
+    return out
+
+
+def _observation_rows(net: KrummNetwork, res: LeastSquaresResult, ot, rel) -> list[dict[str, Any]]:
+    """One row per scalar observation, in the engine's order, values in the file's units."""
+    units = observation_units(net)
+    problem = res.problem
+    found = _observations_of_rows(net, res)
+    observed = np.concatenate([g.observed.ravel() for g in problem.groups]) if problem.groups else np.zeros(0)
+    sigma = np.concatenate([np.sqrt(np.diagonal(g.covariance, axis1=1, axis2=2)).ravel()
+                            for g in problem.groups]) if problem.groups else np.zeros(0)
+    i_max = ot.argmax
+    rows = []
+    for i in range(ot.residual.size):
+        o = found[i] if i < len(found) else None
+        kind = o.kind if o is not None else _KIND_OF_GROUP.get(str(ot.group[i]), str(ot.group[i]))
+        vu, su = units.get(o.line, ("", "")) if o is not None else ("", "")
+        fv, fs = _factor(vu) if vu else 1.0, _factor(su) if su else 1.0
+        flags = []
+        if ot.flagged[i]:
+            flags.append("*")
+        if i_max is not None and i == i_max:
+            flags.append("max")
+        if not ot.testable[i]:
+            flags.append("n/t")
+        elif ot.redundancy_number[i] < 0.05:
+            flags.append("weak")
+        rows.append({
+            "i": i + 1, "group": str(ot.group[i]), "kind": kind, "id": str(ot.id[i]),
+            "component": str(ot.component[i]), "points": list(o.points) if o is not None else [],
+            "line": o.line if o is not None else None,
+            "value_unit": "deg" if vu == "dms" else vu, "value_format": "dms" if vu == "dms" else "decimal",
+            "sigma_unit": su,
+            "observed": float(observed[i] / fv), "adjusted": float((observed[i] + ot.residual[i]) / fv),
+            "residual": float(ot.residual[i] / fs), "sigma": float(sigma[i] / fs),
+            "sigma_residual": float(ot.sigma_residual[i] / fs),
+            "statistic": float(ot.statistic[i]) if ot.testable[i] else None,
+            "redundancy_percent": float(100.0 * ot.redundancy_number[i]),
+            "mdb": float(rel.mdb[i] / fs) if rel.testable[i] else None,
+            "testable": bool(ot.testable[i]), "flagged": bool(ot.flagged[i]), "flags": flags})
+    return rows
+
+
+def _coordinate_counts(ps) -> dict[str, dict[str, int]]:
+    comps = list(ps.components)
+    hz = [comps.index(c) for c in ("x", "y") if c in comps]
+    vt = [comps.index(c) for c in ("z", "H") if c in comps]
+    out = {}
+    for what, mask in (("adjusted", ~ps.fixed), ("fixed", ps.fixed)):
+        has_xy = mask[:, hz].all(axis=1) if hz else np.zeros(len(ps.ids), bool)
+        has_z = mask[:, vt].all(axis=1) if vt else np.zeros(len(ps.ids), bool)
+        out[what] = {"xyz": int(np.sum(has_xy & has_z)), "xy": int(np.sum(has_xy & ~has_z)),
+                     "z": int(np.sum(has_z & ~has_xy))}
+    return out
+
+
+def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[str] | None = None, *,
+                    probability: float = CONFIDENCE, alpha: float = 0.001, power: float = 0.80,
+                    outlier_scale: str = "a priori", snooping: Any = None,
+                    relative: bool = True) -> dict[str, Any]:
+    """Everything the report shows. Coordinates in metres; ellipse axes,
+    corrections and σ of coordinates in metres too (the text shows mm);
+    observations in the file's units (see :func:`observation_units`).
+
+    Parameters
+    ----------
+    net : KrummNetwork
+    res : LeastSquaresResult
+        The adjustment of ``krumm_problem(net)``.
+    geometry : list of str, optional
+        Weak directions in words (default: found by
+        :func:`sapgo.bundle.weak_geometry`).
+    probability : float
+        Of the confidence ellipses (default 0.95, Gama's ``conf-pr``).
+    alpha : float
+        Two-sided level per observation of the outlier test (and of the MDB).
+    power : float
+        Power of the test the MDB is stated for (default 0.80).
+    outlier_scale : {"a priori", "a posteriori"}
+        Baarda's w (σ0 a priori) or Pope's τ (m0) in the residual table.
+    snooping : Snooping, bool or None
+        A :class:`~sapgo.statistics._snooping.Snooping` of this network, or
+        True to run :func:`~sapgo.statistics._snooping.data_snooping` here
+        (same α and scale); None/False: not made. The report itself stays the
+        adjustment with every observation.
+    relative : bool
+        Relative ellipses of every pair of points joined by an observation.
+    """
     if geometry is None:
         geometry = network_weak_geometry(res)
-    ps = res.problem.parameter_sets["points"]
+    problem = res.problem
+    ps = problem.parameter_sets["points"]
     sd = res.std("points")
     cov = res.block_covariances("points")
     comps = ps.components
-    points = []
+    dof = res.redundancy if res.redundancy > 0 else None
     horiz = [comps.index("x"), comps.index("y")] if "x" in comps else None
+    approx = net.coordinates[:, [{"x": 0, "y": 1, "z": 2, "H": 2}[c] for c in comps]]
     if horiz:
-        a, b, brg = error_ellipses(cov[:, horiz][:, :, horiz])
+        ell = confidence_ellipses(cov[:, horiz][:, :, horiz], probability, dof)
+    ellz = error_ellipsoids(cov, probability, dof) if net.dimension == 3 and len(comps) == 3 else None
+    points = []
     for i, pid in enumerate(ps.ids):
-        entry = {"point": pid, "fixed": [c for c, f in zip(comps, ps.fixed[i]) if f]}
+        entry: dict[str, Any] = {"point": pid, "fixed": [c for c, f in zip(comps, ps.fixed[i]) if f]}
         for k, c in enumerate(comps):
             entry[c] = float(res.values["points"][i, k])
             entry["s" + c] = float(sd[i, k])
+        entry["approximate"] = {c: (None if np.isnan(approx[i, k]) else float(approx[i, k]))
+                                for k, c in enumerate(comps)}
+        entry["correction"] = {c: (None if np.isnan(approx[i, k]) else float(res.values["points"][i, k] - approx[i, k]))
+                               for k, c in enumerate(comps)}
         if horiz:
-            entry.update({"ellipse_a": float(a[i]), "ellipse_b": float(b[i]),
-                          "ellipse_bearing_deg": float(np.degrees(brg[i]))})
+            entry.update({"ellipse_a": float(ell.a[i]), "ellipse_b": float(ell.b[i]),
+                          "ellipse_bearing_deg": float(np.degrees(ell.bearing[i])),
+                          "ellipse_a_conf": float(ell.a_conf[i]), "ellipse_b_conf": float(ell.b_conf[i]),
+                          "mean_position_error": float(ell.mean_position_error[i])})
+        if ellz is not None:
+            entry.update({"ellipsoid_axes": ellz.axes[i].tolist(), "ellipsoid_axes_conf": ellz.axes_conf[i].tolist(),
+                          "ellipsoid_major_bearing_deg": float(np.degrees(ellz.bearing[i, 0])),
+                          "ellipsoid_major_elevation_deg": float(np.degrees(ellz.elevation[i, 0]))})
         points.append(entry)
-    vt = variance_factor_test(res.sigma0, res.sigma0_apriori, res.redundancy)
+
+    rel_rows = []
+    if horiz and relative:
+        pairs = connected_pairs(problem, "points")
+        if pairs.size:
+            C = relative_covariances(res, pairs, set_name="points", scale="a posteriori")
+            rl = confidence_ellipses(C, probability, dof)
+            for t, (i, j) in enumerate(pairs):
+                rel_rows.append({"from": ps.ids[i], "to": ps.ids[j], "a": float(rl.a[t]), "b": float(rl.b[t]),
+                                 "bearing_deg": float(np.degrees(rl.bearing[t])),
+                                 "a_conf": float(rl.a_conf[t]), "b_conf": float(rl.b_conf[t])})
+
+    orientations = []
+    if "orientations" in problem.parameter_sets:
+        os_ = problem.parameter_sets["orientations"]
+        so = res.std("orientations")
+        orientations = [{"station": sid, "o_deg": float(np.degrees(res.values["orientations"][k, 0])),
+                         "so_deg": float(np.degrees(so[k, 0]))} for k, sid in enumerate(os_.ids)]
+
+    ot = res.outlier_test(alpha=alpha, scale=outlier_scale)
+    rel = reliability(res, alpha=alpha, power=power, scale="a priori", point_set="points")
+    rows = _observation_rows(net, res, ot, rel)
+    by_kind: dict[str, int] = {}
+    for g in problem.groups:
+        by_kind[g.name] = by_kind.get(g.name, 0) + int(g.observed.size)
+
+    sn = None
+    if snooping is True:
+        from ..statistics._snooping import data_snooping
+        sn = data_snooping(problem, alpha=alpha, scale=outlier_scale, stop=res.stop,
+                           correction_tol=res.correction_tol, sigma0_rtol=res.sigma0_rtol)
+    elif snooping:
+        sn = snooping
+
+    vt = variance_factor_test(res.sigma0, res.sigma0_apriori, res.redundancy, alpha=1.0 - probability)
+    vt_report = variance_factor_test(res.sigma0, res.sigma0_apriori, res.redundancy)
     # σ0 back in the unit the file declared it in.
     f = {**ANGLE_UNITS, **LENGTH_UNITS}.get(net.sigma0_unit or "", 1.0)
     flagged = res.validity()
+    k2 = confidence_factor(2, probability, dof)
+    basis = "a posteriori" if dof is not None else "a priori"
     return {"sapgo_version": __version__, "command": "network", "file": net.path, "project": net.project,
             "dimension": net.dimension, "status": res.status, "message": res.message,
             "converged": res.converged, "stop": res.stop,
             "sigma0_apriori": res.sigma0_apriori / f, "sigma0_computed": res.sigma0 / f,
             "sigma0_unit": net.sigma0_unit, "redundancy": res.redundancy,
             "n_observations": res.n_observations, "n_unknowns": res.n_unknowns,
-            "datum": "inner constraints (minimum trace)" if res.problem.datum is not None else "fixed components",
-            "sigma0_test": None if vt is None else vt.as_dict(),
+            "datum": "inner constraints (minimum trace)" if problem.datum is not None else "fixed components",
+            "sigma0_test": None if vt_report is None else vt_report.as_dict(),
             "verdict": res.verdict(geometry=geometry).as_dict(),
             "validity": {"reliable": bool(not flagged.any()) and res.converged,
                          "summary": res.validity_summary(),
@@ -81,10 +344,36 @@ def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[s
             "iterations": [{"iteration": it.number, "sigma0": it.sigma0 / f,
                             "max_correction_ratio": None if it.corrections is None else it.max_correction_ratio}
                            for it in res.history],
-            "points": points, "warnings": list(res.warnings)}
+            "general": {"coordinates": _coordinate_counts(ps), "observations_by_group": by_kind,
+                        "datum_defect": problem.n_constraints(), "pvv": float(res.cost),
+                        "sigma0_test_at_probability": None if vt is None else vt.as_dict(),
+                        "probability": probability},
+            "confidence": {"probability": probability, "k": k2, "basis": basis,
+                           "k3": confidence_factor(3, probability, dof) if ellz is not None else None,
+                           "formula": ("k = √(d·F(d, r, p)), r = redundancy" if basis == "a posteriori"
+                                       else "k = √χ²_d(p)")},
+            "points": points, "orientations": orientations, "relative_ellipses": rel_rows,
+            "observations": rows, "outliers": ot.as_dict(), "outlier_summary": ot.summary(),
+            "reliability": rel.as_dict(), "reliability_summary": rel.summary(),
+            "snooping": None if sn is None else {**sn.as_dict(), "summary": sn.summary()},
+            "snooping_table": None if sn is None else sn.table(),
+            "warnings": list(res.warnings)}
+
+
+# -- the text ---------------------------------------------------------------------------
+
+def _section(w, title: str) -> None:
+    w(f"\n{title}\n{'=' * len(title)}\n\n")
+
+
+def _observed_text(r: dict[str, Any], dec: int) -> str:
+    if r["value_format"] == "dms":
+        return _dms(r["observed"], max(0, dec))
+    return f"{r['observed']:.{dec}f}"
 
 
 def network_text_report(summary: dict[str, Any]) -> str:
+    """The text report of :func:`network_summary` (fixed-width, GNU Gama's order)."""
     out = io.StringIO()
     w = out.write
     w(f"sapgo {summary['sapgo_version']} — geodetic network adjustment\n")
@@ -97,16 +386,157 @@ def network_text_report(summary: dict[str, Any]) -> str:
     w(f"\n  σ0 a priori {summary['sigma0_apriori']:.6g}{unit}, computed {summary['sigma0_computed']:.6g}{unit}; "
       f"redundancy {summary['redundancy']} ({summary['n_observations']} observations, "
       f"{summary['n_unknowns']} unknowns)\n")
-    w(f"  {summary['status'].replace('_', ' ')}: {summary['message']}\n\n")
-    comps = [c for c in ("x", "y", "z", "H") if c in summary["points"][0]]
-    head = "".join(f"{c:>14}{'σ' + c + ' [mm]':>11}" for c in comps)
-    ell = "ellipse" in "".join(summary["points"][0])
-    w(f"  {'point':>8}{head}" + (f"{'a [mm]':>9}{'b [mm]':>9}{'bearing':>9}" if ell else "") + "\n")
-    for p in summary["points"]:
-        cells = "".join(f"{p[c]:14.4f}" + (f"{'fixed':>11}" if c in p["fixed"] else f"{1e3 * p['s' + c]:11.2f}")
-                        for c in comps)
-        extra = (f"{1e3 * p['ellipse_a']:9.2f}{1e3 * p['ellipse_b']:9.2f}{p['ellipse_bearing_deg']:8.1f}°"
-                 if ell else "")
-        w(f"  {p['point']:>8}{cells}{extra}\n")
-    w("\n  coordinates x east, y north, z/H up [m]; error ellipses 1σ, bearing of the major axis from north\n")
+    w(f"  {summary['status'].replace('_', ' ')}: {summary['message']}\n")
+
+    gen = summary.get("general")
+    if gen is not None:
+        _general(w, summary, gen, unit)
+    _coordinates(w, summary)
+    if summary.get("orientations"):
+        _section(w, "Orientation unknowns")
+        w(f"  {'station':>10}{'orientation [°]':>18}{'σ [″]':>10}\n")
+        for o in summary["orientations"]:
+            w(f"  {o['station']:>10}{o['o_deg'] % 360.0:18.6f}{3600.0 * o['so_deg']:10.2f}\n")
+    if "ellipse_a" in summary["points"][0]:
+        _ellipses(w, summary)
+    if summary.get("relative_ellipses"):
+        _relative(w, summary)
+    if summary.get("observations") is not None:
+        _residuals(w, summary)
+    if summary.get("outlier_summary") is not None:
+        _section(w, "Outliers and reliability")
+        w(f"  {summary['outlier_summary']}\n  {summary['reliability_summary']}\n")
+        if summary.get("snooping_table"):
+            w(f"\n  {summary['snooping']['summary']}\n\n")
+            w("".join(f"  {line}\n" for line in summary["snooping_table"].splitlines()))
+        else:
+            w("  data snooping (iterative removal of flagged observations): not asked for\n")
     return out.getvalue()
+
+
+def _general(w, summary: dict[str, Any], gen: dict[str, Any], unit: str) -> None:
+    _section(w, "General parameters")
+    c = gen["coordinates"]
+    w(f"  {'coordinates':<22}{'xyz':>6}{'xy':>6}{'z':>6}\n")
+    for what in ("adjusted", "fixed"):
+        w(f"  {what:<22}{c[what]['xyz']:>6}{c[what]['xy']:>6}{c[what]['z']:>6}\n")
+    w("\n")
+    for name, count in gen["observations_by_group"].items():
+        w(f"  {name:<22}{count:>6}\n")
+    w(f"  {'observations':<22}{summary['n_observations']:>6}      {'unknowns':<16}{summary['n_unknowns']:>6}\n")
+    w(f"  {'redundancy':<22}{summary['redundancy']:>6}      {'datum defect':<16}{gen['datum_defect']:>6}\n\n")
+    w(f"  σ0 a priori  {summary['sigma0_apriori']:12.6g}{unit}\n")
+    w(f"  m0 computed  {summary['sigma0_computed']:12.6g}{unit}      [pvv] {gen['pvv']:.5e}\n")
+    p = gen["probability"]
+    t = gen.get("sigma0_test_at_probability")
+    if t is not None:
+        ratio = summary["sigma0_computed"] / summary["sigma0_apriori"]
+        inside = "contains" if t["consistent"] else "does NOT contain"
+        w(f"  m0/σ0 = {ratio:.3f}; its {100 * p:g} % interval ({t['ratio_low']:.3f}, {t['ratio_high']:.3f}) "
+          f"{inside} it (χ² with r = {t['dof']})\n")
+    else:
+        w("  m0/σ0: not tested (redundancy 0)\n")
+    o = summary.get("outliers")
+    if o is not None and o["max_at"] is not None:
+        name = o["statistic"]
+        verdict = "exceeds" if o["max_abs"] > o["test_value"] else "does not exceed"
+        w(f"  largest |{name}| = {o['max_abs']:.2f} {verdict} the critical value {o['test_value']:.3f} "
+          f"(α = {o['alpha']:g} per observation) at {o['max_at']}\n")
+
+
+def _coordinates(w, summary: dict[str, Any]) -> None:
+    pts = summary["points"]
+    comps = [c for c in ("x", "y", "z", "H") if c in pts[0]]
+    _section(w, "Adjusted coordinates")
+    head = "".join(f"{c + ' [m]':>15}{'corr [mm]':>11}{'σ' + c + ' [mm]':>11}" for c in comps)
+    w(f"  {'point':>8}{head}\n")
+    for p in pts:
+        cells = ""
+        for c in comps:
+            corr = p.get("correction", {}).get(c)
+            ctext = f"{1e3 * corr:11.2f}" if corr is not None and c not in p["fixed"] else f"{'':>11}"
+            stext = f"{'fixed':>11}" if c in p["fixed"] else f"{1e3 * p['s' + c]:11.2f}"
+            cells += f"{p[c]:15.4f}{ctext}{stext}"
+        w(f"  {p['point']:>8}{cells}\n")
+    w("\n  x east, y north, z/H up [m]; correction = adjusted − approximate [mm]\n")
+
+
+def _ellipses(w, summary: dict[str, Any]) -> None:
+    conf = summary.get("confidence")
+    pts = [p for p in summary["points"] if not ({"x", "y"} <= set(p["fixed"]))]
+    _section(w, "Mean errors and error ellipses")
+    if conf is not None:
+        w(f"  a, b: standard ellipse (1σ); a', b': confidence ellipse at {100 * conf['probability']:g} % "
+          f"(k = {conf['k']:.3f}, {conf['basis']}: {conf['formula']})\n\n")
+    has_conf = conf is not None and "ellipse_a_conf" in summary["points"][0]
+    w(f"  {'point':>8}{'mp [mm]':>10}{'mxy [mm]':>10}{'a [mm]':>9}{'b [mm]':>9}{'bearing':>9}"
+      + (f"{'a′ [mm]':>9}{'b′ [mm]':>9}" if has_conf else "") + "\n")
+    for p in pts:
+        mp = math.hypot(p["sx"], p["sy"])
+        extra = f"{1e3 * p['ellipse_a_conf']:9.2f}{1e3 * p['ellipse_b_conf']:9.2f}" if has_conf else ""
+        w(f"  {p['point']:>8}{1e3 * mp:10.2f}{1e3 * mp / math.sqrt(2):10.2f}{1e3 * p['ellipse_a']:9.2f}"
+          f"{1e3 * p['ellipse_b']:9.2f}{p['ellipse_bearing_deg']:8.1f}°{extra}\n")
+    if not pts:
+        w("  (no point with free x, y)\n")
+    if pts:
+        worst = max(pts, key=lambda p: math.hypot(p["sx"], p["sy"]))
+        mean = sum(math.hypot(p["sx"], p["sy"]) for p in pts) / len(pts)
+        w(f"\n  largest mp {1e3 * math.hypot(worst['sx'], worst['sy']):.2f} mm at {worst['point']}; "
+          f"mean mp {1e3 * mean:.2f} mm; bearing of the major axis from north [°]\n")
+    if pts and "ellipsoid_axes" in pts[0]:
+        k3 = conf.get("k3") if conf else None
+        w(f"\n  error ellipsoids: semi-axes 1σ [mm], largest first; its bearing and elevation [°]"
+          + (f"; at {100 * conf['probability']:g} % ×{k3:.3f}" if k3 else "") + "\n")
+        w(f"  {'point':>8}{'a1':>9}{'a2':>9}{'a3':>9}{'bearing':>9}{'elev.':>7}\n")
+        for p in pts:
+            ax = p["ellipsoid_axes"]
+            w(f"  {p['point']:>8}{1e3 * ax[0]:9.2f}{1e3 * ax[1]:9.2f}{1e3 * ax[2]:9.2f}"
+              f"{p['ellipsoid_major_bearing_deg']:8.1f}°{p['ellipsoid_major_elevation_deg']:6.1f}°\n")
+
+
+def _relative(w, summary: dict[str, Any]) -> None:
+    conf = summary.get("confidence")
+    _section(w, "Relative error ellipses")
+    at = f", a′, b′ at {100 * conf['probability']:g} % (k = {conf['k']:.3f})" if conf else ""
+    w("  of the coordinate difference of every pair of points joined by an observation (their cross\n"
+      f"  covariance included); a, b 1σ [mm]{at}\n\n")
+    w(f"  {'from':>8}{'to':>9}{'a [mm]':>9}{'b [mm]':>9}{'bearing':>9}{'a′ [mm]':>9}{'b′ [mm]':>9}\n")
+    for r in summary["relative_ellipses"]:
+        w(f"  {r['from']:>8}{r['to']:>9}{1e3 * r['a']:9.2f}{1e3 * r['b']:9.2f}{r['bearing_deg']:8.1f}°"
+          f"{1e3 * r['a_conf']:9.2f}{1e3 * r['b_conf']:9.2f}\n")
+
+
+def _residuals(w, summary: dict[str, Any]) -> None:
+    rows = summary["observations"]
+    o = summary.get("outliers") or {}
+    name = o.get("statistic", "w")
+    _section(w, "Residuals")
+    w(f"  v = adjusted − observed; v, σ and MDB in the unit of the file's σ; |{name}| standardized residual "
+      f"({'σ0 a priori' if name == 'w' else 'm0'}); r redundancy number;\n"
+      f"  MDB minimal detectable bias (α = {summary['reliability']['alpha']:g}, power "
+      f"{summary['reliability']['power']:.0%}, δ0 = {summary['reliability']['delta0']:.2f}); "
+      "flags: * exceeds the critical value, max largest, weak r < 5 %, n/t not testable\n\n")
+    # Decimals per group, from its σ, so that each kind reads naturally.
+    dec_s: dict[str, int] = {}
+    dec_v: dict[str, int] = {}
+    for g in dict.fromkeys(r["group"] for r in rows):
+        rs = [r for r in rows if r["group"] == g]
+        dec_s[g] = _decimals(np.array([r["sigma"] for r in rs]))
+        if rs[0]["value_format"] == "dms":
+            dec_v[g] = _decimals(np.array([r["sigma"] * _factor(r["sigma_unit"]) / _factor("s") for r in rs]))
+        else:
+            dec_v[g] = _decimals(np.array([r["sigma"] * _factor(r["sigma_unit"]) / _factor(r["value_unit"] or "m")
+                                           for r in rs]))
+    pw = max([8] + [len(p) for r in rows for p in r["points"]])
+    w(f"  {'i':>4} {'kind':<18}{'from':>{pw}} {'to':>{pw}} {'fs':>{pw}} {'observed':>17} {'unit':<4}"
+      f"{'v':>10}{'σ':>10}{'MDB':>10} {'unit':<4}{'|' + name + '|':>7}{'r [%]':>7}  flag\n")
+    for r in rows:
+        pts = (r["points"] + ["", "", ""])[:3] if r["points"] else [r["id"][:pw], "", ""]
+        d, dv = dec_s[r["group"]], dec_v[r["group"]]
+        obs = _observed_text(r, dv)
+        vunit = "" if r["value_format"] == "dms" else r["value_unit"]
+        stat = f"{abs(r['statistic']):7.2f}" if r["statistic"] is not None else f"{'n/t':>7}"
+        mdb = f"{r['mdb']:10.{d}f}" if r["mdb"] is not None else f"{'inf':>10}"
+        w(f"  {r['i']:>4} {r['kind'][:18]:<18}{pts[0]:>{pw}} {pts[1]:>{pw}} {pts[2]:>{pw}} {obs:>17} {vunit:<4}"
+          f"{r['residual']:10.{d}f}{r['sigma']:10.{d}f}{mdb} {r['sigma_unit']:<4}{stat}"
+          f"{round(r['redundancy_percent'], 1) + 0.0:7.1f}  {' '.join(r['flags'])}".rstrip() + "\n")
