@@ -6,12 +6,15 @@ Every command has a Python twin:
 ``sapgo threed``            :func:`sapgo.io.threed_project.run_threed_project`
 ``sapgo threed-simulate``   :func:`sapgo.io.threed_simulation_project.run_threed_simulation`
 ``sapgo surface``           :func:`sapgo.threed.surface_orientation`
-``sapgo network``           :func:`sapgo.io.krumm.krumm_problem` and :func:`sapgo.lsq.solve`
+``sapgo network``           :func:`sapgo.io.gama_xml.read_network` (Krumm or gama-local XML),
+                            :func:`sapgo.io.krumm.krumm_problem` and :func:`sapgo.lsq.solve`;
+                            ``--gama-xml``: :func:`sapgo.io.gama_xml.write_gama_xml`
 ``sapgo adjust``            :func:`sapgo.io.bundle_project.run_bundle_project`
 ``sapgo slope``             :func:`sapgo.io.slope_project.run_slope_project` (:func:`sapgo.slope.slope`)
 ``sapgo simulate``          :func:`sapgo.simulate.run_study` (:func:`~sapgo.simulate.apollo15_study`,
                             :func:`~sapgo.simulate.cantilever_study`, :func:`sapgo.io.study_project.load_study`),
-                            :func:`sapgo.simulate.control_effectiveness`
+                            :func:`sapgo.simulate.control_effectiveness`,
+                            :func:`sapgo.simulate.apollo15_vce_study`
 ``sapgo calibrate``         :func:`sapgo.io.calibration_project.run_calibration_project`;
                             ``--simulate``: :func:`sapgo.calibrate.simulate_calibration`
 ``sapgo aicon``             :func:`sapgo.io.aicon.read_block`, :func:`~sapgo.io.aicon.build_problem`,
@@ -39,6 +42,7 @@ from typing import Sequence
 from . import __version__
 from .errors import InputError, SapgoError
 from .io.options import case_count, float_range, int_range, positive_float, seed
+from .io.statistics_report import add_statistics_arguments
 from .io.stopping import add_stopping_arguments, stopping_overrides
 
 
@@ -62,9 +66,14 @@ def _cmd_threed(args: argparse.Namespace) -> int:
 
     project = load_threed_project(args.project)
     overrides = {"scale": "a priori"} if args.a_priori else {}
-    result = run_threed_project(project, **overrides, **stopping_overrides(args))
+    from .io.statistics_report import statistics_sections
+    stopping = stopping_overrides(args)
+    result = run_threed_project(project, **overrides, **stopping)
     summary = threed_summary(project, result)
     report = threed_text_report(summary, corrections=args.corrections)
+    extra, stats = statistics_sections(result.lsq, args, **stopping)
+    summary.update(stats)
+    report += extra
     tables = {"report.txt": report, **threed_csv_tables(summary)}
     return _finish(args, report, to_json(summary), tables)
 
@@ -114,27 +123,59 @@ def _cmd_adjust(args: argparse.Namespace) -> int:
 
     project = load_bundle_project(args.project)
     overrides = {"scale": "a priori"} if args.a_priori else {}
-    result = run_bundle_project(project, **overrides, **stopping_overrides(args))
+    from .io.statistics_report import statistics_sections
+    stopping = stopping_overrides(args)
+    result = run_bundle_project(project, **overrides, **stopping)
     summary = bundle_summary(project, result)
     report = bundle_text_report(summary, corrections=args.corrections)
+    extra, stats = statistics_sections(result.lsq, args, **stopping)
+    summary.update(stats)
+    report += extra
     tables = {"report.txt": report, **bundle_csv_tables(summary, result, project)}
     return _finish(args, report, to_json(summary), tables)
 
 
 def _cmd_network(args: argparse.Namespace) -> int:
-    from .io.krumm import krumm_problem, read_krumm
+    from .io.gama_xml import read_network
+    from .io.krumm import krumm_problem
     from .io.network_report import network_summary, network_text_report
     from .io.report import to_json
     from .lsq import solve
 
-    net = read_krumm(args.file)
-    res = solve(krumm_problem(net), **stopping_overrides(args))
-    summary = network_summary(net, res)
+    if args.gama_xml is not None and (args.out or args.json):
+        raise InputError("converts the network without adjusting it; --out and --json belong to the "
+                         "adjustment (run the two separately)", field="--gama-xml")
+    net = read_network(args.file)   # Krumm or gama-local XML, told apart by content
+    if args.gama_xml is not None:
+        # Conversion needs no adjustment, so a network sapgo cannot (yet) adjust converts too.
+        from pathlib import Path
+
+        from .io.files import inputs_read
+        from .io.gama_xml import gama_xml_text
+        target = args.gama_xml
+        if target == "" or "\x00" in target:
+            raise InputError(f"{target!r}: not a usable path (empty, or with a NUL byte)", field="--gama-xml")
+        if Path(target).resolve() in inputs_read():
+            raise InputError(f"refusing to write {target}: it is the network file read", field="--gama-xml")
+        text = gama_xml_text(net)
+        note = (f"wrote {target}: gama-local XML, {len(net.ids)} points, {len(net.observations)} observations, "
+                f"{len(net.clusters)} correlated groups (axes-xy en, clockwise angles in gon, σ in mm and cc)\n")
+        from .io.atomic import deliver
+        return deliver(note, text, {}, out=None, json_path=target, quiet=args.quiet)
+    from .io.statistics_report import statistics_sections
+    stopping = stopping_overrides(args)
+    res = solve(krumm_problem(net), **stopping)
+    summary = network_summary(net, res, probability=args.confidence, alpha=args.alpha, power=args.power,
+                              outlier_scale="a posteriori" if args.tau else "a priori", snooping=args.snooping)
     report = network_text_report(summary)
+    # The network report has reliability and snooping in it; VCE is added.
+    extra, stats = statistics_sections(res, argparse.Namespace(vce=args.vce), **stopping)
+    summary.update(stats)
+    report += extra
     return _finish(args, report, to_json(summary), {"report.txt": report})
 
 
-EXPERIMENTS = ("apollo15", "cantilever", "controls")
+EXPERIMENTS = ("apollo15", "cantilever", "controls", "vce")
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
@@ -150,6 +191,19 @@ def _cmd_study(args: argparse.Namespace) -> int:
             print("sapgo: note: no plots (matplotlib is not installed: pip install 'sapgo[plots]')",
                   file=sys.stderr)
             plots = False
+    if args.experiment == "vce":
+        from .io.vce_study_report import vce_study_csv, vce_study_summary, vce_study_text_report
+        from .simulate import apollo15_vce_study
+        st = apollo15_vce_study(cases=args.cases or 200, seed=args.seed or 0, sigma_v=args.sigma_v,
+                                tracking_factor=args.tracking_factor, attitude_factor=args.attitude_factor,
+                                method=args.vce_method)
+        summary = vce_study_summary(st)
+        report = vce_study_text_report(summary)
+        rc = _finish(args, report, to_json(summary), {"report.txt": report, "vce_cases.csv": vce_study_csv(st),
+                                                       "summary.json": to_json(summary)})
+        if rc == 0 and st.n_ok == 0:
+            return _impossible("vce", "no case converged")
+        return rc
     if args.experiment == "controls":
         ce = control_effectiveness(cases=args.cases or 5, seed=args.seed or 0, scale=scale or "a priori")
         summary = rep.effectiveness_summary(ce)
@@ -215,6 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "predefined σ0) instead of scaled by the computed σ0")
     t.add_argument("--quiet", action="store_true", help="do not print the report")
     add_stopping_arguments(t)
+    add_statistics_arguments(t)
     t.set_defaults(func=_cmd_threed)
 
     s = sub.add_parser("threed-simulate", help="predict orientation accuracy by simulation and check σ "
@@ -255,12 +310,14 @@ def build_parser() -> argparse.ArgumentParser:
                    "predefined σ0) instead of scaled by the computed σ0")
     a.add_argument("--quiet", action="store_true", help="do not print the report")
     add_stopping_arguments(a)
+    add_statistics_arguments(a)
     a.set_defaults(func=_cmd_adjust)
     m = sub.add_parser("simulate", help="Monte Carlo study of SAPGO-A on DTAGEN strips: predicted σ against "
                        "true errors (the seeds' experiments, or a study manifest)")
     m.add_argument("experiment", help="apollo15 (the Apollo 15 strip with a combination of controls), "
                    "cantilever (photo 1 and station 2 fixed, no other control), controls (σ of every control "
-                   "combination at σ_V 0.1/0.5/1.0 m/s, Figs 9–11), or a study manifest (TOML)")
+                   "combination at σ_V 0.1/0.5/1.0 m/s, Figs 9–11), vce (the Apollo 15 strip adjusted with wrong tracking and "
+                   "attitude weights, recovered by variance-component estimation), or a study manifest (TOML)")
     m.add_argument("--controls", default="all", choices=["tracking", "tracking+altimeter", "tracking+attitude", "all"],
                    help="apollo15: the controls (default all: tracking, altimeter and attitude)")
     m.add_argument("--sigma-v", type=positive_float, default=0.5, help="apollo15: velocity σ of the tracking [m/s] "
@@ -272,6 +329,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "(what a simplified weighting costs)")
     m.add_argument("--second", default="position", choices=["position", "orientation"],
                    help="cantilever: what of photo 2 is held (default position, as Wong 1975)")
+    m.add_argument("--tracking-factor", type=float_range(1e-3, 1e3), default=3.0,
+                   help="vce: the tracking σ told to the first adjustment, times the true one (default 3)")
+    m.add_argument("--attitude-factor", type=float_range(1e-3, 1e3), default=1.0 / 3.0,
+                   help="vce: the stellar-camera σ told to the first adjustment, times the true one (default 1/3)")
+    m.add_argument("--vce-method", default="foerstner", choices=["foerstner", "helmert"],
+                   help="vce: Förstner's estimator (any size) or Helmert's (rigorous σ; dense) (default foerstner)")
     m.add_argument("--cases", type=case_count, help="independent cases (default 200; controls: 5)")
     m.add_argument("--seed", type=seed, help="case c draws from default_rng([seed, c]) (default 0)")
     m.add_argument("--workers", type=int_range(1, 1024), help="local worker processes (default: the CPUs; 1: serial)")
@@ -289,13 +352,24 @@ def build_parser() -> argparse.ArgumentParser:
     from .io.slope_project import add_parser as add_slope_parser
     add_slope_parser(sub)
 
-    k = sub.add_parser("network", help="adjust a geodetic network given in the Krumm format "
-                       "(distances, angles, directions, azimuths, heights; fixed or free datum)")
-    k.add_argument("file", help="network file (Krumm format, as used by GNU Gama's krumm2gama-local)")
+    k = sub.add_parser("network", help="adjust a geodetic network given in the Krumm format or as GNU Gama's "
+                       "gama-local XML (distances, angles, directions, azimuths, heights, vectors, observed "
+                       "coordinates; fixed or free datum)")
+    k.add_argument("file", help="network file: Krumm format (as read by GNU Gama's krumm2gama-local) or "
+                   "gama-local XML, told apart by content")
     k.add_argument("--out", metavar="DIR", help="write report.txt into DIR")
     k.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    k.add_argument("--gama-xml", metavar="OUT.xml", help="convert instead of adjusting: write the network as "
+                   "gama-local XML (x east, y north, clockwise angles in gon, σ in mm and cc; values read back "
+                   "exactly) and stop; not with --out or --json")
+    k.add_argument("--confidence", type=float_range(0.5, 0.9999), default=0.95, metavar="P",
+                   help="probability of the confidence ellipses (default 0.95, as Gama's conf-pr)")
+    k.add_argument("--tau", action="store_true", help="outlier test by Pope's τ with the computed m0 instead "
+                   "of Baarda's w with σ0 a priori")
     k.add_argument("--quiet", action="store_true")
     add_stopping_arguments(k)
+    # Reliability is always in the network report.
+    add_statistics_arguments(k, reliability=False)
     k.set_defaults(func=_cmd_network)
 
     from .io.calibration_project import add_parser as add_calibrate_parser

@@ -1017,7 +1017,11 @@ def cmd_aicon(args: argparse.Namespace) -> int:
         # residuals): the error names the block it came from.
         raise InputError(str(exc) if isinstance(exc, SapgoError) else f"numerical failure ({exc}); check the "
                          "block for values of absurd size", file=f"{block.prefix} (AICON block)") from None
+    from .statistics_report import statistics_sections
     report = aicon_text_report(summary)
+    extra, stats = statistics_sections(res, args, **stopping)
+    summary.update(stats)
+    report += extra
     tables = {"report.txt": report, **aicon_csv_tables(summary)}
     return deliver(report, to_json(summary), tables, out=args.out, json_path=args.json, quiet=args.quiet)
 
@@ -1046,5 +1050,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     a.add_argument("--json", metavar="PATH", help="write the results as JSON")
     a.add_argument("--quiet", action="store_true", help="do not print the report")
     add_stopping_arguments(a, max_iterations=30)
+    from .statistics_report import add_statistics_arguments
+    add_statistics_arguments(a)
     a.set_defaults(func=cmd_aicon)
     return a

@@ -28,10 +28,11 @@ from ._experiments import (COMBINATIONS, SIGMA_V, ControlEffectiveness, apollo15
                            control_effectiveness)
 from ._study import (AXES, SIGMA0_CONFIDENCE, STOP_RULES, Case, Failure, Finding, Nees, Sigma0Test, Study, StudyResult,
                      Trend, cases_table, points_table, run_case, run_study)
+from ._vce_study import MAX_VCE_CASES, VceStudy, apollo15_vce_study
 from ._tracking import (CORRELATIONS, ORBITAL_SPEED, TABLE1_INTERVAL, TABLE1_SIGMA_V, TIMING_SIGMA, WONG_1974_TABLE1,
                         TrackingModel, table1)
 
-__all__ = ["AXES", "COMBINATIONS", "Case", "ControlEffectiveness", "Failure", "Finding", "Nees", "SIGMA0_CONFIDENCE",
+__all__ = ["MAX_VCE_CASES", "VceStudy", "apollo15_vce_study", "AXES", "COMBINATIONS", "Case", "ControlEffectiveness", "Failure", "Finding", "Nees", "SIGMA0_CONFIDENCE",
            "STOP_RULES", "Sigma0Test", "SIGMA_V", "Study", "StudyResult",
            "Trend", "apollo15_study", "cantilever_study", "cases_table", "control_effectiveness", "points_table", "run_case",
            "run_study",
