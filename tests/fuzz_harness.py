@@ -203,7 +203,7 @@ class Seed:
         the input directory.
     targets : dict of relative path to kind
         The files the command reads, by format: ``toml``, ``csv``,
-        ``krumm``, ``aicon``.
+        ``krumm``, ``aicon``, ``xml`` (gama-local).
     options : tuple of OptSpec
     out : tuple of str or None
         The files a successful run must leave in ``--out DIR``; None when the
@@ -303,6 +303,18 @@ def synthetic_aicon_block() -> dict[str, bytes]:
     return dict(_AICON_CACHE)
 
 
+NETWORK_OPTS = (_opt("--confidence", 0, 1, "nan", 0.5, 0.9999, 0.99999), _opt("--tau"),
+                _opt("--alpha", 0, 1, "nan", "1e-12", 0.5), _opt("--power", 0, 1, 0.5), _opt("--snooping"),
+                _opt("--vce", "foerstner", "helmert", "minque"))
+
+
+def _gama_xml(krumm: Path) -> bytes:
+    """A Krumm network as gama-local XML (the converter under test is sapgo's own)."""
+    from sapgo.io.gama_xml import gama_xml_text
+    from sapgo.io.krumm import read_krumm
+    return gama_xml_text(read_krumm(krumm)).encode("utf-8")
+
+
 def all_seeds(*, shared: bool = False) -> list[Seed]:
     """Every command's seed; ``shared``: also the Krumm networks of
     ``../shared/data`` when they are there (the long run)."""
@@ -338,7 +350,10 @@ def all_seeds(*, shared: bool = False) -> list[Seed]:
         Seed("adjust:block", "adjust", block, ["adjust", "{in}/project.toml"], block_targets,
              (_opt("--a-priori"), _opt("--corrections"), QUIET, *STOPPING), OUT_ADJUST),
         Seed("network:quadrilateral", "network", net, ["network", "{in}/quadrilateral.dat"],
-             {"quadrilateral.dat": "krumm"}, (QUIET, *STOPPING), ("report.txt",)),
+             {"quadrilateral.dat": "krumm"}, (QUIET, *STOPPING, *NETWORK_OPTS), ("report.txt",)),
+        Seed("network:quadrilateral.xml", "network", {"quadrilateral.xml": _gama_xml(ex / "network" / "quadrilateral.dat")},
+             ["network", "{in}/quadrilateral.xml"], {"quadrilateral.xml": "xml"}, (QUIET, *STOPPING, *NETWORK_OPTS),
+             ("report.txt",)),
         Seed("slope:threed-chain", "slope", apollo | {"model_22-27.toml": apollo["model_22-27.toml"]},
              ["slope", "{in}/model_22-27.toml", "--chain", "126", "118", "110", "103"],
              {"model_22-27.toml": "toml", "model_22-27.csv": "csv", "ground_control.csv": "csv"},
@@ -390,6 +405,9 @@ def all_seeds(*, shared: bool = False) -> list[Seed]:
                 seeds.append(Seed(f"network:{p.stem}", "network", {p.name: p.read_bytes()},
                                   ["network", "{in}/" + p.name], {p.name: "krumm"}, (QUIET, *STOPPING),
                                   ("report.txt",)))
+                x = p.stem + ".xml"
+                seeds.append(Seed(f"network:{x}", "network", {x: _gama_xml(p)}, ["network", "{in}/" + x],
+                                  {x: "xml"}, (QUIET, *STOPPING), ("report.txt",)))
     return seeds
 
 
@@ -1197,6 +1215,59 @@ def gen_krumm(ch: Chooser, state: State, f: str) -> Mutation:
                                                   "fix xA yA xA yA xB yB", "fix xA yA xB yB xC yC xD yD xE yE")),))
 
 
+# -- gama-local XML level ------------------------------------------------------------
+
+XML_VALUES = ("nan", "inf", "-1", "0", "1e309", "1e-320", "", " ", "abc", "9" * 5000, "Z", "A", "xyz", "XY",
+              "45-12-99", "400", "-0", "1e300", "&amp;", "&lt;", "&#0;", "&x;", "right-handed", "sw", "ne",
+              "\u0085", "1 2", "0x10")
+XML_SNIPPETS = ("<!DOCTYPE g [<!ENTITY x \"xx\">]>", "<!-- -->", "<![CDATA[1]]>", "<?pi x?>",
+                "<distance from='A' to='B' val='1'/>", "<cov-mat dim='2' band='0'>1 1</cov-mat>",
+                "<point id='A' x='0' y='0'/>", "<obs/>", "<vectors><vec from='A' to='B' dx='1' dy='1' dz='1'/></vectors>",
+                "</obs>", "<", "&x;", "<obs><direction to='B' val='0' stdev='1'/></obs>", "<gama-local>")
+_XML_ATTR = re.compile(r"""([A-Za-z_:][-A-Za-z0-9_.:]*)\s*=\s*(["'])(.*?)\2""", re.S)
+
+
+def _xml_text(data: bytes) -> str:
+    return data.decode("utf-8", "surrogateescape")
+
+
+@_op
+def xml_attribute(state: State, f: str, which: int, action: str, value: str) -> None:
+    """Replace or delete the ``which``-th attribute value of the document."""
+    text = _xml_text(state.files[f])
+    ms = list(_XML_ATTR.finditer(text))
+    if not ms:
+        raise Skip("no attribute")
+    m = ms[which % len(ms)]
+    new = "" if action == "delete" else f'{m.group(1)}={m.group(2)}{value}{m.group(2)}'
+    state.files[f] = (text[:m.start()] + new + text[m.end():]).encode("utf-8", "surrogateescape")
+
+
+@_op
+def xml_element(state: State, f: str, which: int, action: str, snippet: str) -> None:
+    """Delete, duplicate or insert before the ``which``-th line holding a tag."""
+    ls = _xml_text(state.files[f]).split("\n")
+    tagged = [i for i, ln in enumerate(ls) if "<" in ln]
+    if not tagged:
+        raise Skip("no element")
+    i = tagged[which % len(tagged)]
+    if action == "delete":
+        del ls[i]
+    elif action == "duplicate":
+        ls.insert(i, ls[i])
+    else:
+        ls.insert(i, snippet)
+    state.files[f] = "\n".join(ls).encode("utf-8", "surrogateescape")
+
+
+def gen_xml(ch: Chooser, state: State, f: str) -> Mutation:
+    if ch.integer(0, 2) < 2:
+        return Mutation("xml_attribute", f, (ch.integer(0, 400), ch.choice(("replace",) * 5 + ("delete",)),
+                                             ch.choice(XML_VALUES)))
+    return Mutation("xml_element", f, (ch.integer(0, 200), ch.choice(("delete", "duplicate", "insert", "insert")),
+                                       ch.choice(XML_SNIPPETS)))
+
+
 # -- AICON level ------------------------------------------------------------------
 
 AICON_TOKENS = ("nan", "inf", "-1", "0", "1", "2", "3", "1e308", "1e-308", "abc", "1.5", "999999", "1",
@@ -1395,7 +1466,7 @@ def _categories(seed: Seed, state: State) -> list[tuple[float, str]]:
     w = {"option": 1.5 if seed.options else 0, "byte": 1.0 if seed.targets else 0,
          "line": 1.0 if seed.targets else 0, "csv": 2.0 if "csv" in kinds else 0,
          "toml": 2.0 if "toml" in kinds else 0, "krumm": 3.0 if "krumm" in kinds else 0,
-         "aicon": 3.0 if "aicon" in kinds else 0,
+         "aicon": 3.0 if "aicon" in kinds else 0, "xml": 3.0 if "xml" in kinds else 0,
          "offset": 0.7 if kinds & {"csv", "krumm", "aicon"} else 0,
          "output": 0.3 if seed.out is not None or seed.json else 0}
     w.update(seed.weights)
@@ -1421,6 +1492,8 @@ def gen_mutation(ch: Chooser, state: State, seed: Seed) -> Mutation:
         return gen_toml(ch, state, f, seed)
     if cat == "krumm":
         return gen_krumm(ch, state, f)
+    if cat == "xml":
+        return gen_xml(ch, state, f)
     return gen_aicon(ch, state, f)
 
 

@@ -918,3 +918,14 @@ def test_old_files_with_a_system_doctype_and_no_namespace_are_read():
     net = parse(text)
     assert net.coordinates[0, :2].tolist() == [-644498.59, -1054980.484]
     assert net.fixed == {"1": {"x", "y"}} and net.free == {}     # constrained 2 beside a fixed 1
+
+
+def test_unknown_encoding_in_the_declaration_is_one_line(tmp_path, capsys):
+    # Found by bench/fuzz.py: expat passes the declared encoding to Python's codecs.
+    f = tmp_path / "net.xml"
+    f.write_text('<?xml version="1.0" encoding="XY"?>\n<gama-local/>\n')
+    from sapgo.cli import main
+    assert main(["network", str(f), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "encoding" in err and "net.xml:1" in err
+    assert not (tmp_path / "o").exists()

@@ -1059,6 +1059,10 @@ def parse_gama_xml(data: bytes, path: str = "<gama-local>") -> KrummNetwork:
         where = f"<{reader.stack[-1]}>" if reader.stack else None
         raise InputError(f"not well-formed XML: {expat.errors.messages[exc.code]}", file=path,
                          line=exc.lineno, field=where) from None
+    except LookupError as exc:
+        # expat hands the declaration's encoding to Python's codecs: an unknown one is a LookupError.
+        raise InputError(f"the XML declaration names an encoding Python does not know ({exc})", file=path,
+                         line=1, field="<?xml encoding?>") from None
     finally:
         reader.parser = None
         p.StartElementHandler = p.EndElementHandler = p.CharacterDataHandler = None
