@@ -928,3 +928,18 @@ def test_group_subset_and_scaled_equal_a_rebuilt_problem():
     np.testing.assert_allclose(sc.x, base.x, atol=1e-12)
     np.testing.assert_allclose(sc.N_inv, 4.0 * base.N_inv, rtol=1e-10)
     assert sc.sigma0 == pytest.approx(base.sigma0 / 2.0, rel=1e-12)
+
+
+def test_whitener_of_an_empty_group_is_empty():
+    """A group of no members (e.g. every member dropped by a subset) has an
+    empty (0, m, m) whitener, not a reshape error; the ObservationGroup of no
+    members builds, and its whitened residuals are empty."""
+    from sapgo.lsq._problem import whitener
+    for shape in [(0, 1, 1), (0, 3, 3), (2, 0, 0)]:
+        W = whitener(np.zeros(shape))
+        assert W.shape == shape and W.dtype == float
+    np.testing.assert_allclose(whitener(np.array([[[4.0]]])), [[[0.5]]])    # non-empty: unchanged
+    g = ObservationGroup("none", np.zeros((0, 2)), np.zeros((0, 2, 2)), [], lambda: (np.zeros((0, 2)), []),
+                         [], ("a", "b"))
+    assert g.whitener.shape == (0, 2, 2)
+    assert (g.whitener @ np.zeros((0, 2, 1))).shape == (0, 2, 1)

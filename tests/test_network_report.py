@@ -2,22 +2,36 @@
 present and ordered, the residual table with one row per observation whose
 numbers are the engine's, units as the file declares them (mm and cc in,
 mm and cc out; dms angles with σ in seconds), ellipses and reliability from
-the statistics modules, and the data-snooping section."""
+the statistics modules, and the data-snooping section; the other unknowns
+(scale and additive constant of distances, with their t-tests) and the
+restrictions with g(x̂) on synthetic networks of known truth, the counts of
+the general parameters against the engine's redundancy, the orientation
+unknowns, the unit of the point shift."""
 
 from __future__ import annotations
 
 import copy
 import json
+import math
 import re
 from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import stats
+from test_krumm_features import GON, azimuth, coords_block, edm_file, levelling, write
 from test_snooping import synthetic_network
 
 from sapgo.cli import main
 from sapgo.io.krumm import krumm_problem, read_krumm
-from sapgo.io.network_report import error_ellipses, network_summary, network_text_report, observation_units
+from sapgo.io.network_report import (
+    _condition_unit,
+    _extra_unknowns,
+    error_ellipses,
+    network_summary,
+    network_text_report,
+    observation_units,
+)
 from sapgo.io.report import to_json
 from sapgo.lsq import solve
 from sapgo.statistics._ellipses import point_ellipses
@@ -187,3 +201,250 @@ def test_free_network_report_keeps_published_values():
     assert "Orientation unknowns" in text
     pos = positions(text)
     assert all(q >= 0 for q in pos) and pos == sorted(pos)
+
+
+# -- other unknowns, restrictions, counts --------------------------------------------------
+
+ORDER_EXTRA = ["Adjusted coordinates", "Other unknowns", "Restrictions", "Mean errors and error ellipses",
+               "Residuals", "Outliers and reliability"]
+
+
+def section(text: str, title: str) -> str:
+    """Body of one section (up to the next title underlined with '=')."""
+    body = text.split(f"\n{title}\n{'=' * len(title)}\n", 1)[1]
+    return re.split(r"\n[^\n]+\n=+\n", body, maxsplit=1)[0]
+
+
+def extra_rows(body: str) -> list[str]:
+    return [line for line in body.splitlines() if re.match(r"  (scale m|additive constant c)\s{2,}\d", line)]
+
+
+def edm_report(tmp_path: Path, m: float, c: float, noise: float, seed: int, name: str = "edm.dat", **kw):
+    path = write(tmp_path, edm_file(m, c, noise, np.random.default_rng(seed)), name)
+    return (path, *report_of(path, **kw))
+
+
+def test_other_unknowns_are_the_engines_and_cover_the_truth(tmp_path, capsys):
+    m_true, c_true = 1 + 30e-6, 0.004                       # +30 ppm, +4 mm
+    path, net, res, s, text = edm_report(tmp_path, m_true, c_true, 0.001, seed=5)
+    ex = s["extra_unknowns"]
+    assert [e["name"] for e in ex] == res.problem.parameter_sets["calibration"].ids == ["scale", "additive constant"]
+    sd = res.std("calibration")[:, 0]
+    r = res.redundancy
+    for k, (e, truth, null, factor, unit) in enumerate(zip(ex, (m_true, c_true), (1.0, 0.0), (1e6, 1e3),
+                                                           ("ppm", "mm"))):
+        assert e["adjusted"] == res.values["calibration"][k, 0] and e["sigma"] == sd[k]
+        assert e["approximate"] == null and e["correction"] == e["adjusted"] - null
+        assert e["unit"] == unit and e["null_value"] == null
+        assert e["adjusted_in_unit"] == pytest.approx((e["adjusted"] - null) * factor, rel=1e-12)
+        assert e["sigma_in_unit"] == pytest.approx(sd[k] * factor, rel=1e-12)
+        assert abs(e["adjusted"] - truth) < 3 * e["sigma"]            # the truth lies within 3σ
+        assert e["acts_on"] == {"distance": 21} and e["line"] == net.extra_unknowns[k].line
+        t = e["test"]
+        assert t["statistic"] == pytest.approx((e["adjusted"] - null) / sd[k], rel=1e-12) and t["dof"] == r
+        assert t["p_value"] == pytest.approx(2 * stats.t.sf(abs(t["statistic"]), r), rel=1e-9)
+        assert t["critical_value"] == pytest.approx(stats.t.ppf(0.975, r), rel=1e-12)
+        assert t["significant"] is True                               # 30 ppm, 4 mm against σ ≈ 0.4 ppm, 0.6 mm
+    assert ex[0]["adjusted_in_unit"] == pytest.approx(30.0, abs=3 * ex[0]["sigma_in_unit"])
+    assert -1 < ex[0]["correlation"]["additive constant"] == ex[1]["correlation"]["scale"] < 0
+    # The section: after the coordinates, before the ellipses; its numbers to their printed digits.
+    pos = [text.find(f"\n{t}\n") for t in ORDER_EXTRA if t != "Restrictions"]
+    assert all(p >= 0 for p in pos) and pos == sorted(pos)
+    body = section(text, "Other unknowns")
+    assert "(m − 1)·10⁶ ppm" in body and "m·ℓ + c·sign(ℓ) = f(x)" in body and "α = 0.05" in body
+    rows = extra_rows(body)
+    assert len(rows) == 2 and len(rows[0]) == len(rows[1])           # fixed width
+    for e, row in zip(ex, rows):
+        cells = row.split()
+        assert cells[-1] == "yes" and cells[-4] == e["unit"] and "21 distances" in row
+        for cell, key in zip(cells[-8:-4], ("approximate_in_unit", "adjusted_in_unit", "correction_in_unit",
+                                             "sigma_in_unit")):
+            dec = len(cell.split(".")[1])
+            assert abs(float(cell) - e[key]) <= 0.5 * 10 ** -dec + 1e-12, (key, cell, e[key])
+        assert float(cells[-3]) == pytest.approx(e["test"]["statistic"], abs=0.005)
+        assert float(cells[-2]) == pytest.approx(e["test"]["p_value"], rel=5e-3)
+    assert f"m = {ex[0]['adjusted']:.10f}" in body and f"t({r}, 0.975) = {stats.t.ppf(0.975, r):.3f}" in body
+    # The counts: 21 − 10 + 0 + 0 = 11, the engine's redundancy; by set.
+    gen = s["general"]
+    assert gen["unknowns_by_set"] == {"points": 8, "calibration": 2}
+    assert sum(gen["unknowns_by_set"].values()) == res.n_unknowns
+    chk = gen["redundancy_check"]
+    assert chk["agrees"] and chk["redundancy"] == res.redundancy == 21 - 10 == chk["n_observations"] - chk["n_unknowns"]
+    assert "redundancy                11      = 21 − 10 + 0 + 0" in text
+    assert "scale/constant     2" in section(text, "General parameters")
+    # The JSON carries the same numbers, through the command line too.
+    js = tmp_path / "edm.json"
+    assert main(["network", str(path), "--json", str(js)]) == 0
+    out = capsys.readouterr().out
+    assert "\nOther unknowns\n" in out and section(out, "Other unknowns") == body
+    doc = json.loads(js.read_text())
+    assert OLD_KEYS <= set(doc) and doc["extra_unknowns_alpha"] == 0.05
+    for d, e in zip(doc["extra_unknowns"], ex):
+        for key in ("adjusted", "sigma", "approximate", "adjusted_in_unit", "sigma_in_unit", "unit", "acts_on"):
+            assert d[key] == e[key]
+        assert d["test"] == e["test"]
+    assert doc["general"]["redundancy_check"] == chk and doc["restrictions"] == []
+
+
+def test_significance_of_the_extra_unknowns(tmp_path):
+    """A null offset is not significant (seed 11, and at the level α over a
+    Monte Carlo of 400 networks); a large one is; another α moves the
+    critical value."""
+    _, _, res, s, text = edm_report(tmp_path, 1.0, 0.0, 0.001, seed=11)
+    assert [e["test"]["significant"] for e in s["extra_unknowns"]] == [False, False]
+    assert all(abs(e["test"]["statistic"]) < e["test"]["critical_value"] for e in s["extra_unknowns"])
+    rows = extra_rows(section(text, "Other unknowns"))
+    assert [row.split()[-1] for row in rows] == ["no", "no"] and "does not differ significantly from 1" in text
+    _, _, _, s2, t2 = edm_report(tmp_path, 1.0, 0.0, 0.001, seed=11, significance=0.5)
+    assert s2["extra_unknowns"][0]["test"]["critical_value"] == pytest.approx(stats.t.ppf(0.75, res.redundancy))
+    assert "α = 0.5" in section(t2, "Other unknowns")
+    with pytest.raises(ValueError, match="significance"):
+        network_summary(read_krumm(tmp_path / "edm.dat"), res, significance=1.0)
+    rng = np.random.default_rng(2024)
+    n, rejected = 400, np.zeros(2, int)
+    for _ in range(n):
+        p = write(tmp_path, edm_file(1.0, 0.0, 0.001, rng), "mc.dat")
+        net = read_krumm(p)
+        rejected += [e["test"]["significant"] for e in _extra_unknowns(net, solve(krumm_problem(net)), 0.05)]
+    low, high = stats.binom.ppf([0.0005, 0.9995], n, 0.05)
+    assert np.all((low <= rejected) & (rejected <= high)), rejected
+    # A large offset: always significant.
+    _, _, _, s3, _ = edm_report(tmp_path, 1 - 200e-6, -0.02, 0.001, seed=11)
+    assert all(e["test"]["significant"] and e["test"]["p_value"] < 1e-6 for e in s3["extra_unknowns"])
+    big = s3["extra_unknowns"][0]
+    assert big["adjusted_in_unit"] == pytest.approx(-200.0, abs=3 * big["sigma_in_unit"])
+
+
+def test_extra_unknowns_without_redundancy_are_not_tested(tmp_path):
+    pts = {"P1": (0.0, 0.0), "P2": (1000.0, 0.0), "P3": (0.0, 1000.0), "P4": (600.0, 700.0)}
+    m, c = 1 + 50e-6, 0.003
+    obs = "\n".join(f"{a} {b} {(math.dist(pts[a], pts[b]) - c) / m!r}" + (" 0.001" if k == 0 else "")
+                    for k, (a, b) in enumerate([("P1", "P2"), ("P1", "P4"), ("P2", "P4"), ("P3", "P4")]))
+    approx = {**pts, "P4": (600.05, 699.97)}
+    path = write(tmp_path, f"[Coordinates]\n{coords_block(approx)}\n[Datum]\nfix P1 P2 P3\n[Distances]\n{obs}\n"
+                 "[ApproximateScale]\n1\n[ApproximateAdditiveConstant]\n0\n", "r0.dat")
+    net, res, s, text = report_of(path)
+    assert res.redundancy == 0 and s["general"]["redundancy_check"]["agrees"]
+    assert [e["test"] for e in s["extra_unknowns"]] == [None, None]
+    assert s["extra_unknowns"][0]["adjusted"] == pytest.approx(m, abs=1e-10)
+    assert section(text, "Other unknowns").count("not tested (redundancy 0)") == 2
+
+
+def restricted_network(tmp_path: Path, restriction: str, name: str = "r.dat") -> tuple[Path, float]:
+    truth = {"A": (0.0, 0.0), "B": (2000.0, 0.0), "G": (610.0, 820.0), "H": (1550.0, 950.0)}
+    r = np.random.default_rng(17)
+    dist = "\n".join(f"{a} {b} {math.dist(truth[a], truth[b]) + r.normal(0, 0.005)!r}" + (" 0.005" if k == 0 else "")
+                     for k, (a, b) in enumerate([("A", "G"), ("B", "G"), ("A", "H"), ("B", "H"), ("G", "H")]))
+    ang = (azimuth(truth["G"], truth["H"]) - azimuth(truth["G"], truth["A"])) % (2 * math.pi) / GON
+    approx = {p: (x + 0.2, y - 0.1) if p in "GH" else (x, y) for p, (x, y) in truth.items()}
+    d = 948.9                                   # the truth: 948.947 m
+    text = (f"[Coordinates]\n{coords_block(approx)}\n[Datum]\nfix A B\n[Distances]\n{dist}\n[Angles]\n"
+            f"G A H {ang + 0.002!r} 0.001\n[Restrictions]\n{restriction.format(d=d)}\n")
+    return write(tmp_path, text, name), d
+
+
+def test_restrictions_hold_at_the_adjusted_coordinates(tmp_path):
+    path, d = restricted_network(tmp_path, "(xG-xH)^2+(yG-yH)^2-{d}^2")
+    net, res, s, text = report_of(path)
+    assert res.converged
+    (rs,) = s["restrictions"]
+    assert rs["text"] == "(xG-xH)^2+(yG-yH)^2-948.9^2" and rs["line"] == net.conditions[0].line == 17
+    assert path.read_text().splitlines()[rs["line"] - 1] == rs["text"]
+    ids = res.problem.parameter_sets["points"].ids
+    G, H = res.values["points"][ids.index("G")], res.values["points"][ids.index("H")]
+    g = (G[0] - H[0]) ** 2 + (G[1] - H[1]) ** 2 - d ** 2
+    assert rs["value"] == pytest.approx(g, abs=1e-9 * d ** 2)
+    assert abs(rs["value"]) < 1e-8 * d ** 2 and rs["unit"] == "m²" and rs["holds"] and rs["redundancy"] == 1
+    assert rs["gradient_norm"] == pytest.approx(2 * math.sqrt(2) * math.dist(G, H), rel=1e-9)
+    assert rs["shift"] == pytest.approx(abs(rs["value"]) / rs["gradient_norm"]) and rs["shift"] < 1e-9
+    # printed: g(x̂) with its unit, below 1e-8 of d²
+    pos = [text.find(f"\n{t}\n") for t in ORDER_EXTRA if t != "Other unknowns"]
+    assert all(p >= 0 for p in pos) and pos == sorted(pos)
+    body = section(text, "Restrictions")
+    (row,) = [line for line in body.splitlines() if rs["text"] in line]
+    cells = row.split()
+    assert cells[0] == "17" and cells[-1] == "yes" and cells[-2] == "+1" and cells[-4] == "m²"
+    printed = float(cells[-5])
+    assert abs(printed) < 1e-8 * d ** 2 and printed == pytest.approx(rs["value"], rel=1e-3, abs=1e-300)
+    # counts: 6 observations − 4 unknowns + 1 condition + 0 datum constraints
+    gen = s["general"]
+    assert gen["n_conditions"] == 1 and gen["datum_defect"] == 0 and gen["redundancy_check"]["agrees"]
+    assert res.redundancy == 6 - 4 + 1 == gen["redundancy_check"]["redundancy"]
+    assert "conditions                 1      datum defect         0" in text
+    assert "redundancy                 3      = 6 − 4 + 1 + 0" in text
+    doc = json.loads(to_json(s))
+    assert doc["restrictions"][0]["value"] == rs["value"] and doc["restrictions"][0]["unit"] == "m²"
+    assert doc["general"]["n_conditions"] == 1
+    # The same condition as a distance: g in m, also ~0.
+    _, _, s2, t2 = report_of(restricted_network(tmp_path, "sqrt((xG - xH)^2 + (yG - yH)^2) - {d}", "root.dat")[0])
+    assert s2["restrictions"][0]["unit"] == "m" and abs(s2["restrictions"][0]["value"]) < 1e-8 * d
+    assert " m " in [line for line in t2.splitlines() if "sqrt((xG" in line][0]
+
+
+def test_restriction_counts_in_a_free_network_and_a_levelling(tmp_path):
+    pts = {"A": (0.0, 0.0), "B": (1000.0, 30.0), "C": (980.0, 1010.0), "D": (-20.0, 990.0)}
+    r = np.random.default_rng(23)
+    pairs = [("A", "B"), ("B", "C"), ("C", "D"), ("D", "A"), ("A", "C"), ("B", "D")]
+    dist = "\n".join(f"{a} {b} {math.dist(pts[a], pts[b]) + r.normal(0, 0.003)!r}" + (" 0.003" if k == 0 else "")
+                     for k, (a, b) in enumerate(pairs))
+    approx = {p: (x + r.normal(0, 0.05), y + r.normal(0, 0.05)) for p, (x, y) in pts.items()}
+    path = write(tmp_path, f"[Coordinates]\n{coords_block(approx)}\n[Datum]\nfree A B C D\n[Distances]\n{dist}\n"
+                 "[Restrictions]\n(xA-xC)^2 + (yA-yC)^2 - 1400.0^2\n", "free.dat")
+    net, res, s, text = report_of(path)
+    gen = s["general"]
+    # the datum defect counts the datum constraints only (3), not the condition
+    assert gen["datum_defect"] == gen["datum_constraints"] == 3 and gen["n_conditions"] == 1
+    assert res.redundancy == 6 - 8 + 1 + 3 == gen["redundancy_check"]["redundancy"]
+    assert "= 6 − 8 + 1 + 3 (observations − unknowns + conditions + datum constraints)" in text
+    assert "INCONSISTENT" not in text and s["restrictions"][0]["holds"]
+    # A linear restriction of heights: g in m.
+    lev = levelling(np.random.default_rng(13), "fix 1", {}) + "[Restrictions]\nh5 - h3 - 3.36\n"
+    _, res2, s2, t2 = report_of(write(tmp_path, lev, "lev.dat"))
+    (rs,) = s2["restrictions"]
+    h = res2.values["points"][:, 0]
+    assert rs["unit"] == "m" and rs["value"] == pytest.approx(h[4] - h[2] - 3.36, abs=1e-12)
+    assert abs(rs["value"]) < 1e-9 and s2["general"]["redundancy_check"]["agrees"]
+    assert res2.redundancy == 9 - 5 + 1
+
+
+@pytest.mark.parametrize("expression, unit", [
+    ("(xG-xH)^2+(yG-yH)^2-1440.6^2", "m²"), ("sqrt((xG-xH)**2+(yG-yH)**2) - 1440.6", "m"),
+    ("hG - hH - 3.36", "m"), ("2*xG - xH", "m"), ("(xG-xH)/(yG-yH) - 0.5", ""),
+    ("atan2(xH-xG, yH-yG) - 1.2", ""), ("xG^1.5 - 3*yG^1.5", "m^(3/2)"), ("xG*yG*xH - 1e9", "m³"),
+    ("1/xG - 0.001", "m⁻¹"), ("xG*yG - 3*xH", None), ("sin(xG) - 0.5", None), ("xG^yG - 1", None)])
+def test_unit_of_a_restriction(tmp_path, expression, unit):
+    path = write(tmp_path, f"[Coordinates]\nG 0 0 0\nH 1 1 1\n[Datum]\n[SpatialDistances]\nG H 1.7 0.001\n"
+                 f"[Restrictions]\n{expression}\n")
+    (cond,) = read_krumm(path).conditions
+    assert _condition_unit(cond._expression) == unit
+
+
+def test_orientation_unknowns_and_the_unit_of_the_point_shift(tmp_path):
+    path, _ = synthetic_network(tmp_path)
+    net, res, s, text = report_of(path)
+    start = krumm_problem(net).parameter_sets["orientations"].values[:, 0]
+    assert len(s["orientations"]) == len(start) == 12
+    for o, o0 in zip(s["orientations"], start):
+        assert o["approximate_deg"] == pytest.approx(np.degrees(o0), abs=1e-12)
+        assert (o["approximate_deg"] + o["correction_deg"] - o["o_deg"]) % 360.0 == pytest.approx(0.0, abs=1e-9)
+        assert abs(o["correction_deg"]) < 180
+    body = section(text, "Orientation unknowns")
+    assert "approximate [°]" in body and "corr. [″]" in body
+    row = [line for line in body.splitlines() if line.split()[:1] == [s["orientations"][0]["station"]]][0]
+    cells = [float(c) for c in row.split()[1:]]
+    o = s["orientations"][0]
+    assert cells == pytest.approx([o["approximate_deg"] % 360, 3600 * o["correction_deg"], o["o_deg"] % 360,
+                                   3600 * o["so_deg"]], abs=0.006)
+    # The reliability sentence says the unit of the point shift.
+    rel = reliability(res, point_set="points")
+    j = rel.worst_external
+    assert "coordinates' unit" not in s["reliability_summary"]
+    assert f"moving point {rel.point[j]} by {rel.point_shift[j]:.3g} m ({1e3 * rel.point_shift[j]:.3g} mm)" \
+        in s["reliability_summary"] and s["reliability_summary"] in text
+    assert s["reliability"]["max_point_shift"] == pytest.approx(rel.point_shift[j])
+    assert s["reliability"]["max_point_shift_at"] == rel.point[j] and s["reliability"]["point_shift_unit"] == "m"
+    # No extra unknowns, no conditions: no such sections; the counts still add up.
+    assert "\nOther unknowns\n" not in text and "\nRestrictions\n" not in text
+    assert s["extra_unknowns"] == [] and s["restrictions"] == []
+    assert s["general"]["unknowns_by_set"] == {"points": 20, "orientations": 12}
+    assert s["general"]["redundancy_check"]["agrees"]

@@ -3,11 +3,15 @@ of GNU Gama's gama-local text output:
 
 1. the verdict ladder (sapgo's own first line: may the σ be trusted?);
 2. general parameters — coordinates adjusted and fixed, observations by kind,
-   observations, unknowns, datum defect and redundancy, σ0 a priori and m0,
+   observations, unknowns (by kind), conditions, datum defect and redundancy
+   ``r = n − u + conditions + datum constraints``, σ0 a priori and m0,
    ``[pvv]``, the χ² test of m0/σ0 with its interval, the largest
    standardized residual with its critical value;
 3. adjusted coordinates — approximate value, correction, adjusted value, σ;
-   orientation unknowns;
+   orientation unknowns (approximate, correction, adjusted, σ); the other
+   unknowns (scale and additive constant of distances: approximate,
+   adjusted, correction, σ, and the t-test of their null values); the
+   restrictions, each with its value ``g(x̂)`` at the adjusted coordinates;
 4. mean errors and error ellipses — point error ``mp = √(σx² + σy²)``,
    ``mxy = mp/√2``, standard ellipse (a, b, bearing) and the confidence
    ellipse at the chosen probability (a', b' = k a, k b, with k stated); in
@@ -25,6 +29,14 @@ confidence factor is ``k = √(d F(d, r, p))`` (GNU Gama's with m0 a
 posteriori); with zero redundancy they equal the a priori ones and
 ``k = √χ²_d(p)``. Lengths of coordinates in metres, their σ, corrections and
 ellipses in millimetres, bearings in degrees from north (x east, y north).
+
+The scale ``m`` and additive constant ``c`` of distances enter as
+``m·ℓ + c·sign(ℓ) = f(x)`` (ℓ the reading, f(x) the geometry; see
+:mod:`sapgo.observations.calibration`): the report shows the scale as
+``(m − 1)·10⁶`` ppm — positive where the instrument reads short — and ``c`` in
+mm, and tests each against its null value (m = 1, c = 0) with
+``t = (estimate − null)/σ``, σ a posteriori, against Student's t with the
+redundancy as degrees of freedom (two-sided, α = 0.05 unless asked otherwise).
 """
 
 from __future__ import annotations
@@ -36,6 +48,7 @@ import re
 from typing import Any
 
 import numpy as np
+from scipy import stats
 
 from .. import __version__
 from ..errors import SapgoError
@@ -50,7 +63,7 @@ from ..statistics._ellipses import (
     relative_covariances,
 )
 from ..statistics._reliability import reliability
-from .krumm import ANGLE_UNITS, GROUP_NAMES, LENGTH_UNITS, KrummNetwork
+from .krumm import ANGLE_UNITS, CALIBRATED_KINDS, GROUP_NAMES, LENGTH_UNITS, KrummNetwork
 from .report import verdict_lines
 
 __all__ = ["error_ellipses", "network_summary", "network_text_report", "network_weak_geometry",
@@ -58,6 +71,10 @@ __all__ = ["error_ellipses", "network_summary", "network_text_report", "network_
 
 #: Default confidence probability of the ellipses (GNU Gama's ``conf-pr``).
 CONFIDENCE = 0.95
+#: Default level of the t-test of the extra unknowns against their null values.
+SIGNIFICANCE = 0.05
+#: Unit of the coordinates (the Krumm reader converts them to metres).
+COORDINATE_UNIT = "m"
 _MM = 1e-3
 _KIND_OF_GROUP = {v: k for k, v in GROUP_NAMES.items()}
 _LINE = re.compile(r"\(line (\d+)\)\s*$")
@@ -223,10 +240,235 @@ def _coordinate_counts(ps) -> dict[str, dict[str, int]]:
     return out
 
 
+# -- the other unknowns, the restrictions, the counts ---------------------------------
+
+#: Null value, symbol and display unit (with its factor from SI) of each extra unknown.
+_EXTRA = {"scale": (1.0, "m", "ppm", 1e6), "additive constant": (0.0, "c", "mm", 1e3)}
+_EXTRA_CONVENTION = {
+    "scale": "(m − 1)·10⁶ ppm in m·ℓ + c·sign(ℓ) = f(x): positive where the instrument reads short",
+    "additive constant": "c [mm] in m·ℓ + c·sign(ℓ) = f(x): added to the reading (to its magnitude)"}
+
+
+def _counted(kinds: dict[str, int]) -> str:
+    """``{"distance": 21}`` → ``"21 distances"``."""
+    return ", ".join(f"{n} {GROUP_NAMES.get(k, k) if n != 1 else k}" for k, n in kinds.items()) or "nothing"
+
+
+def _student_test(estimate: float, null: float, sigma: float, dof: int, alpha: float) -> dict[str, Any] | None:
+    """Two-sided t-test of ``estimate = null`` with σ a posteriori and ``dof``
+    degrees of freedom; None where it cannot be made (no redundancy, σ 0)."""
+    if dof <= 0 or not (np.isfinite(sigma) and sigma > 0):
+        return None
+    t = (estimate - null) / sigma
+    crit = float(stats.t.ppf(1.0 - alpha / 2.0, dof))
+    return {"statistic": float(t), "dof": int(dof), "p_value": float(2.0 * stats.t.sf(abs(t), dof)),
+            "alpha": float(alpha), "critical_value": crit, "significant": bool(abs(t) > crit),
+            "distribution": "Student t", "sigma": "a posteriori"}
+
+
+def _extra_unknowns(net: KrummNetwork, res: LeastSquaresResult, alpha: float) -> list[dict[str, Any]]:
+    """The blocks of the ``"calibration"`` set (scale, additive constant):
+    values in SI and in the report's units (ppm of m − 1, mm), the
+    observations they act on, and the t-test of their null values."""
+    problem = res.problem
+    if "calibration" not in problem.parameter_sets:
+        return []
+    ps = problem.parameter_sets["calibration"]
+    sd = res.std("calibration")[:, 0]
+    sd0 = res.std("calibration", "a priori")[:, 0]
+    given = {e.name: e for e in net.extra_unknowns}
+    cov = res.covariance_of([("calibration", k) for k in range(len(ps.ids))])
+    out = []
+    for k, name in enumerate(ps.ids):
+        null, symbol, unit, factor = _EXTRA.get(name, (0.0, name, "", 1.0))
+        e = given.get(name)
+        kinds = e.kinds if e is not None else CALIBRATED_KINDS
+        acts: dict[str, int] = {}
+        lines = []
+        for o in net.observations:
+            if o.kind in kinds:
+                acts[o.kind] = acts.get(o.kind, 0) + 1
+                lines.append(o.line)
+        approx = float(e.value) if e is not None else math.nan
+        value = float(res.values["calibration"][k, 0])
+        corr = {other: float(cov[k, j] / math.sqrt(cov[k, k] * cov[j, j]))
+                for j, other in enumerate(ps.ids) if j != k and cov[k, k] > 0 and cov[j, j] > 0}
+        out.append({
+            "name": name, "symbol": symbol, "line": e.line if e is not None else None,
+            "acts_on": acts, "acts_on_lines": [min(lines), max(lines)] if lines else None,
+            "model": "m·ℓ + c·sign(ℓ) = f(x)", "null_value": null,
+            "approximate": approx, "adjusted": value, "correction": value - approx,
+            "sigma": float(sd[k]), "sigma_apriori": float(sd0[k]),
+            "unit": unit, "convention": _EXTRA_CONVENTION.get(name, ""),
+            "approximate_in_unit": (approx - null) * factor, "adjusted_in_unit": (value - null) * factor,
+            "correction_in_unit": (value - approx) * factor, "sigma_in_unit": float(sd[k]) * factor,
+            "correlation": corr,
+            "test": _student_test(value, null, float(sd[k]), res.redundancy, alpha)})
+    return out
+
+
+def _approximate_orientations(net: KrummNetwork, res: LeastSquaresResult) -> np.ndarray | None:
+    """The orientation unknowns' starting values (the solver leaves the
+    adjusted ones in the problem): those :func:`krumm_problem` starts from,
+    None if they cannot be rebuilt for this problem's stations."""
+    from .krumm import krumm_problem
+    try:
+        fresh = krumm_problem(net).parameter_sets.get("orientations")
+    except (SapgoError, ValueError, KeyError, IndexError):
+        return None
+    if fresh is None or fresh.ids != res.problem.parameter_sets["orientations"].ids:
+        return None
+    return fresh.values[:, 0].copy()
+
+
+# Dimension of a restriction in powers of the coordinates' unit: a Fraction,
+# _ANY for a bare number (it takes the dimension its context gives it), None
+# where the expression mixes dimensions.
+_ANY = "any"
+
+
+def _dimension(node: tuple) -> Any:
+    from fractions import Fraction
+    op = node[0]
+    if op == "num":
+        return _ANY
+    if op == "var":
+        return Fraction(1)
+    if op == "neg":
+        return _dimension(node[1])
+    if op == "call":
+        dims = [_dimension(a) for a in node[2]]
+        if any(d is None for d in dims):
+            return None
+        if node[1] == "sqrt":
+            return dims[0] if dims[0] == _ANY else dims[0] / 2
+        if node[1] == "atan2":
+            known = {d for d in dims if d != _ANY}
+            return Fraction(0) if len(known) <= 1 else None
+        return Fraction(0) if all(d in (_ANY, 0) for d in dims) else None
+    a, b = _dimension(node[1]), _dimension(node[2])
+    if a is None or b is None:
+        return None
+    if op in ("add", "sub"):
+        return b if a == _ANY else a if b == _ANY or a == b else None
+    if op == "mul":    # a number times a length: a coefficient
+        return b if a == _ANY else a if b == _ANY else a + b
+    if op == "div":
+        return (a if b == _ANY else -b if a == _ANY else a - b)
+    # pow: a dimensionless exponent; a constant one where the base has a dimension
+    if not (b == _ANY or b == 0):
+        return None
+    if a == _ANY or a == 0:
+        return a
+    if _reads_a_coordinate(node[2]):
+        return None
+    from .krumm import _evaluate
+    e = float(_evaluate(node[2], np.zeros(0))[0])
+    if not math.isfinite(e):
+        return None
+    frac = Fraction(e).limit_denominator(12)
+    return a * frac if abs(float(frac) - e) < 1e-12 else None
+
+
+def _reads_a_coordinate(node: tuple) -> bool:
+    if node[0] == "var":
+        return True
+    if node[0] == "num":
+        return False
+    if node[0] == "call":
+        return any(_reads_a_coordinate(a) for a in node[2])
+    return any(_reads_a_coordinate(a) for a in node[1:])
+
+
+_SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+
+
+def _condition_unit(expression: tuple) -> str | None:
+    """Unit of a restriction's value from its expression (coordinates in m,
+    numbers taking the dimension of what they are added to): ``"m²"`` for
+    ``(xG-xH)^2+(yG-yH)^2-1440.6^2``, ``"m"`` for ``h5 - h3 - 3.36``,
+    ``"m^(3/2)"`` for a half power, ``""`` for a ratio or an angle [rad];
+    None where the dimensions do not agree."""
+    try:
+        d = _dimension(expression) if expression else None
+    except (ValueError, ZeroDivisionError, OverflowError, IndexError, TypeError):
+        return None
+    if d is None:
+        return None
+    if d == _ANY or d == 0:
+        return ""
+    if d == 1:
+        return COORDINATE_UNIT
+    if d.denominator != 1:
+        return f"{COORDINATE_UNIT}^({d})"
+    return COORDINATE_UNIT + str(d).translate(_SUPERSCRIPT)
+
+
+def _restrictions(net: KrummNetwork, res: LeastSquaresResult) -> list[dict[str, Any]]:
+    """Every condition of the problem: its text and line, ``g(x̂)`` at the
+    adjusted values with its unit, ``|g|/‖∇g‖`` (the coordinate change [m]
+    that would close it to first order) and whether it holds to the
+    iteration's tolerance (a ``correction_tol`` part of the smallest σ of the
+    coordinates it reads)."""
+    problem = res.problem
+    by_line = {c.line: c for c in net.conditions}
+    std = {name: res.std(name) for name in {s for c in problem.conditions for s, _, _ in c.parameters}}
+    out = []
+    for cond in problem.conditions:
+        hit = _LINE.search(cond.name)
+        kc = by_line.get(int(hit.group(1))) if hit else None
+        x = np.array([res.values[s][b, c] for s, b, c in cond.parameters], dtype=float)
+        g, grad = cond.function(x)
+        g = float(g)
+        grad = np.asarray(grad, dtype=float).reshape(x.size)
+        free = np.array([not problem.parameter_sets[s].fixed[b, c] for s, b, c in cond.parameters], dtype=bool)
+        norm = float(np.linalg.norm(grad[free]))
+        shift = abs(g) / norm if norm > 0 else math.nan
+        sds = [float(std[s][b, c]) for (s, b, c), f in zip(cond.parameters, free) if f]
+        sds = [v for v in sds if v > 0]
+        tol = res.correction_tol * min(sds) if sds else math.nan
+        out.append({"name": cond.name, "text": kc.text if kc is not None else cond.name,
+                    "line": kc.line if kc is not None else None,
+                    "names": list(kc.names) if kc is not None else [],
+                    "value": g, "unit": _condition_unit(getattr(kc, "_expression", ())) if kc is not None else None,
+                    "gradient_norm": norm, "shift": shift, "shift_unit": COORDINATE_UNIT,
+                    "tolerance": tol, "holds": bool(np.isfinite(shift) and shift <= tol),
+                    "redundancy": 1})
+    return out
+
+
+def _largest_shift(rel) -> dict[str, Any]:
+    """The external reliability the summary states: the largest point shift
+    an undetected MDB causes [m] and the point, for the JSON."""
+    j = rel.worst_external
+    ok = j is not None and bool(np.isfinite(rel.point_shift[j]))
+    return {"max_point_shift": float(rel.point_shift[j]) if ok else None,
+            "max_point_shift_at": str(rel.point[j]) if ok else None, "point_shift_unit": COORDINATE_UNIT}
+
+
+def _unknowns_by_set(problem) -> dict[str, int]:
+    return {name: int((~ps.fixed).sum()) for name, ps in problem.parameter_sets.items()}
+
+
+def _reliability_sentence(rel) -> str:
+    """The reliability summary with the unit of the point shift said (the
+    coordinates are in metres)."""
+    text = rel.summary()
+    vague = " (its coordinates' unit)"
+    if vague in text:
+        j = rel.worst_external
+        shift = float(rel.point_shift[j]) if j is not None else math.nan
+        mm = f" ({1e3 * shift:.3g} mm)" if np.isfinite(shift) else ""
+        return text.replace(vague, f" {COORDINATE_UNIT}{mm}")
+    if "moving point" in text:
+        return text + f" (point shifts in {COORDINATE_UNIT})"
+    return text
+
+
 def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[str] | None = None, *,
                     probability: float = CONFIDENCE, alpha: float = 0.001, power: float = 0.80,
                     outlier_scale: str = "a priori", snooping: Any = None,
-                    relative: bool = True) -> dict[str, Any]:
+                    relative: bool = True, significance: float = SIGNIFICANCE) -> dict[str, Any]:
     """Everything the report shows. Coordinates in metres; ellipse axes,
     corrections and σ of coordinates in metres too (the text shows mm);
     observations in the file's units (see :func:`observation_units`).
@@ -254,7 +496,23 @@ def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[s
         adjustment with every observation.
     relative : bool
         Relative ellipses of every pair of points joined by an observation.
+    significance : float
+        Two-sided level of the t-test of each extra unknown (scale, additive
+        constant) against its null value (default 0.05).
+
+    Returns
+    -------
+    dict
+        Besides the adjustment's numbers: ``"extra_unknowns"`` (one entry per
+        scale / additive constant: SI values, the same in ``unit`` — ppm of
+        m − 1, mm — and the t-test), ``"restrictions"`` (one per condition:
+        text, line, ``g(x̂)`` and its unit, the closing shift in m), and in
+        ``"general"`` the counts ``n_conditions``, ``datum_constraints`` and
+        ``unknowns_by_set`` with ``redundancy_check`` (n − u + conditions +
+        datum constraints, which equals the engine's redundancy).
     """
+    if not 0.0 < significance < 1.0:
+        raise ValueError(f"significance must lie in (0, 1), got {significance!r}")
     if geometry is None:
         geometry = network_weak_geometry(res)
     problem = res.problem
@@ -304,8 +562,20 @@ def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[s
     if "orientations" in problem.parameter_sets:
         os_ = problem.parameter_sets["orientations"]
         so = res.std("orientations")
-        orientations = [{"station": sid, "o_deg": float(np.degrees(res.values["orientations"][k, 0])),
-                         "so_deg": float(np.degrees(so[k, 0]))} for k, sid in enumerate(os_.ids)]
+        o0 = _approximate_orientations(net, res)
+        for k, sid in enumerate(os_.ids):
+            o = float(res.values["orientations"][k, 0])
+            entry = {"station": sid, "o_deg": float(np.degrees(o)), "so_deg": float(np.degrees(so[k, 0])),
+                     "approximate_deg": None, "correction_deg": None}
+            if o0 is not None:
+                d = math.remainder(o - float(o0[k]), 2.0 * math.pi)
+                entry.update(approximate_deg=float(np.degrees(o0[k])), correction_deg=float(np.degrees(d)))
+            orientations.append(entry)
+    extra = _extra_unknowns(net, res, significance)
+    restrictions = _restrictions(net, res)
+    n_datum = 0 if problem.datum is None else int(problem.datum.n_constraints)
+    n_cond = len(problem.conditions)
+    counted = res.n_observations - res.n_unknowns + n_cond + n_datum
 
     ot = res.outlier_test(alpha=alpha, scale=outlier_scale)
     rel = reliability(res, alpha=alpha, power=power, scale="a priori", point_set="points")
@@ -345,16 +615,24 @@ def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[s
                             "max_correction_ratio": None if it.corrections is None else it.max_correction_ratio}
                            for it in res.history],
             "general": {"coordinates": _coordinate_counts(ps), "observations_by_group": by_kind,
-                        "datum_defect": problem.n_constraints(), "pvv": float(res.cost),
+                        "datum_defect": n_datum, "datum_constraints": n_datum, "n_conditions": n_cond,
+                        "unknowns_by_set": _unknowns_by_set(problem),
+                        "redundancy_check": {"n_observations": res.n_observations, "n_unknowns": res.n_unknowns,
+                                             "n_conditions": n_cond, "datum_constraints": n_datum,
+                                             "redundancy": counted, "agrees": counted == res.redundancy,
+                                             "formula": "r = n − u + conditions + datum constraints"},
+                        "pvv": float(res.cost),
                         "sigma0_test_at_probability": None if vt is None else vt.as_dict(),
                         "probability": probability},
             "confidence": {"probability": probability, "k": k2, "basis": basis,
                            "k3": confidence_factor(3, probability, dof) if ellz is not None else None,
                            "formula": ("k = √(d·F(d, r, p)), r = redundancy" if basis == "a posteriori"
                                        else "k = √χ²_d(p)")},
-            "points": points, "orientations": orientations, "relative_ellipses": rel_rows,
+            "points": points, "orientations": orientations, "extra_unknowns": extra,
+            "extra_unknowns_alpha": significance, "restrictions": restrictions, "relative_ellipses": rel_rows,
             "observations": rows, "outliers": ot.as_dict(), "outlier_summary": ot.summary(),
-            "reliability": rel.as_dict(), "reliability_summary": rel.summary(),
+            "reliability": {**rel.as_dict(), **_largest_shift(rel)},
+            "reliability_summary": _reliability_sentence(rel),
             "snooping": None if sn is None else {**sn.as_dict(), "summary": sn.summary()},
             "snooping_table": None if sn is None else sn.table(),
             "warnings": list(res.warnings)}
@@ -393,10 +671,11 @@ def network_text_report(summary: dict[str, Any]) -> str:
         _general(w, summary, gen, unit)
     _coordinates(w, summary)
     if summary.get("orientations"):
-        _section(w, "Orientation unknowns")
-        w(f"  {'station':>10}{'orientation [°]':>18}{'σ [″]':>10}\n")
-        for o in summary["orientations"]:
-            w(f"  {o['station']:>10}{o['o_deg'] % 360.0:18.6f}{3600.0 * o['so_deg']:10.2f}\n")
+        _orientations(w, summary)
+    if summary.get("extra_unknowns"):
+        _other_unknowns(w, summary)
+    if summary.get("restrictions"):
+        _restriction_table(w, summary)
     if "ellipse_a" in summary["points"][0]:
         _ellipses(w, summary)
     if summary.get("relative_ellipses"):
@@ -424,7 +703,20 @@ def _general(w, summary: dict[str, Any], gen: dict[str, Any], unit: str) -> None
     for name, count in gen["observations_by_group"].items():
         w(f"  {name:<22}{count:>6}\n")
     w(f"  {'observations':<22}{summary['n_observations']:>6}      {'unknowns':<16}{summary['n_unknowns']:>6}\n")
-    w(f"  {'redundancy':<22}{summary['redundancy']:>6}      {'datum defect':<16}{gen['datum_defect']:>6}\n\n")
+    by_set = gen.get("unknowns_by_set")
+    if by_set:
+        for name, count in by_set.items():
+            if count:
+                w(f"  {'':<22}{'':>6}        {_SET_NAMES.get(name, name):<14}{count:>6}\n")
+    if "n_conditions" in gen:
+        w(f"  {'conditions':<22}{gen['n_conditions']:>6}      {'datum defect':<16}{gen['datum_defect']:>6}\n")
+        chk = gen["redundancy_check"]
+        note = "" if chk["agrees"] else f"  ≠ the engine's {summary['redundancy']}: INCONSISTENT COUNT"
+        w(f"  {'redundancy':<22}{summary['redundancy']:>6}      = {chk['n_observations']} − {chk['n_unknowns']} + "
+          f"{chk['n_conditions']} + {chk['datum_constraints']} (observations − unknowns + conditions + datum "
+          f"constraints){note}\n\n")
+    else:
+        w(f"  {'redundancy':<22}{summary['redundancy']:>6}      {'datum defect':<16}{gen['datum_defect']:>6}\n\n")
     w(f"  σ0 a priori  {summary['sigma0_apriori']:12.6g}{unit}\n")
     w(f"  m0 computed  {summary['sigma0_computed']:12.6g}{unit}      [pvv] {gen['pvv']:.5e}\n")
     p = gen["probability"]
@@ -459,6 +751,87 @@ def _coordinates(w, summary: dict[str, Any]) -> None:
             cells += f"{p[c]:15.4f}{ctext}{stext}"
         w(f"  {p['point']:>8}{cells}\n")
     w("\n  x east, y north, z/H up [m]; correction = adjusted − approximate [mm]\n")
+
+
+_SET_NAMES = {"points": "coordinates", "orientations": "orientations", "calibration": "scale/constant"}
+
+
+def _orientations(w, summary: dict[str, Any]) -> None:
+    _section(w, "Orientation unknowns")
+    w("  one per set of directions: o, the bearing of the circle's zero (direction = bearing − o); "
+      "correction = adjusted − approximate\n\n")
+    w(f"  {'station':>10}{'approximate [°]':>18}{'corr. [″]':>12}{'adjusted [°]':>16}{'σ [″]':>10}\n")
+    for o in summary["orientations"]:
+        if o.get("approximate_deg") is not None:
+            a = f"{o['approximate_deg'] % 360.0:18.6f}{3600.0 * o['correction_deg']:12.2f}"
+        else:
+            a = f"{'-':>18}{'-':>12}"
+        w(f"  {o['station']:>10}{a}{o['o_deg'] % 360.0:16.6f}{3600.0 * o['so_deg']:10.2f}\n")
+
+
+def _other_unknowns(w, summary: dict[str, Any]) -> None:
+    rows = summary["extra_unknowns"]
+    alpha = summary.get("extra_unknowns_alpha", SIGNIFICANCE)
+    _section(w, "Other unknowns")
+    w("  scale m and additive constant c of the observations they act on: m·ℓ + c·sign(ℓ) = f(x), ℓ the "
+      "reading, f(x) the geometry;\n"
+      "  m shown as (m − 1)·10⁶ ppm (positive: the instrument reads short), c in mm (added to the reading);\n"
+      "  t = (estimate − null value)/σ with null m = 1, c = 0 and σ a posteriori, two-sided against Student's t "
+      "with the redundancy\n\n")
+    names = [f"{r['name']} {r['symbol']}" for r in rows]
+    acts = [_counted(r["acts_on"]) + (f" (lines {r['acts_on_lines'][0]}–{r['acts_on_lines'][1]})"
+                                      if r.get("acts_on_lines") else "") for r in rows]
+    nw, aw = max(len(n) for n in names) + 2, max(len(a) for a in acts) + 2
+    w(f"  {'unknown':<{nw}}{'acts on':<{aw}}{'approximate':>12}{'adjusted':>12}{'correction':>12}{'σ':>10} "
+      f"{'unit':<5}{'t':>8}{'p-value':>10}  significant (α = {alpha:g})\n")
+    for r, name, act in zip(rows, names, acts):
+        d = _decimals(np.array([r["sigma_in_unit"]]))
+        ap = f"{r['approximate_in_unit']:12.{d}f}" if np.isfinite(r["approximate_in_unit"]) else f"{'-':>12}"
+        co = f"{r['correction_in_unit']:12.{d}f}" if np.isfinite(r["correction_in_unit"]) else f"{'-':>12}"
+        t = r["test"]
+        if t is None:
+            test = f"{'n/t':>8}{'':>10}  not tested (redundancy 0)"
+        else:
+            pv = f"{t['p_value']:10.3g}" if t["p_value"] >= 1e-99 else f"{'<1e-99':>10}"
+            test = f"{t['statistic']:8.2f}{pv}  {'yes' if t['significant'] else 'no'}"
+        w(f"  {name:<{nw}}{act:<{aw}}{ap}{r['adjusted_in_unit']:12.{d}f}{co}{r['sigma_in_unit']:10.{d}f} "
+          f"{r['unit']:<5}{test}\n")
+    w("\n")
+    for r in rows:
+        val = (f"{r['adjusted']:.10f}" if r["name"] == "scale" else f"{1e3 * r['adjusted']:.4f} mm"
+               if r["unit"] == "mm" else f"{r['adjusted']:.10g}")
+        sd = (f"{r['sigma']:.3g}" if r["unit"] != "mm" else f"{1e3 * r['sigma']:.3g} mm")
+        line = f" (line {r['line']})" if r.get("line") else ""
+        w(f"  {r['symbol']} = {val} ± {sd}{line}")
+        t = r["test"]
+        if t is not None:
+            w(f"; |t| {'>' if t['significant'] else '≤'} t({t['dof']}, {1 - alpha / 2:g}) = "
+              f"{t['critical_value']:.3f}: {'differs' if t['significant'] else 'does not differ'} significantly "
+              f"from {r['null_value']:g}")
+        w("\n")
+    for r in rows:
+        for other, rho in r.get("correlation", {}).items():
+            if rows.index(r) < [x["name"] for x in rows].index(other):
+                w(f"  correlation of {r['name']} and {other}: {rho:+.3f}\n")
+
+
+def _restriction_table(w, summary: dict[str, Any]) -> None:
+    rows = summary["restrictions"]
+    _section(w, "Restrictions")
+    w("  conditions g(x) = 0 between the unknowns, held exactly (each adds 1 to the redundancy); g(x̂) at the "
+      "adjusted\n  coordinates in the unit of the expression (coordinates in m); shift = |g(x̂)|/‖∇g‖, the "
+      "coordinate change that would\n  close it to first order [mm]; holds: shift ≤ the iteration's tolerance\n\n")
+    texts = [r["text"] if len(r["text"]) <= 60 else r["text"][:59] + "…" for r in rows]
+    tw = max([9] + [len(t) for t in texts]) + 2
+    w(f"  {'line':>6}  {'condition':<{tw}}{'g(x̂)':>14} {'unit':<5}{'shift [mm]':>12}{'redundancy':>12}  holds\n")
+    for r, text in zip(rows, texts):
+        line = f"{r['line']:>6}" if r.get("line") is not None else f"{'-':>6}"
+        shift = f"{1e3 * r['shift']:12.3e}" if r["shift"] is not None and np.isfinite(r["shift"]) else f"{'-':>12}"
+        unit = r["unit"] if r["unit"] is not None else "?"
+        w(f"  {line}  {text:<{tw}}{r['value']:14.3e} {unit:<5}{shift}{'+' + str(r['redundancy']):>12}  "
+          f"{'yes' if r['holds'] else 'NO'}\n")
+    if any(r["unit"] is None for r in rows):
+        w("  ?: the expression mixes dimensions; g in the unit it has\n")
 
 
 def _ellipses(w, summary: dict[str, Any]) -> None:
@@ -515,7 +888,7 @@ def _residuals(w, summary: dict[str, Any]) -> None:
       f"({'σ0 a priori' if name == 'w' else 'm0'}); r redundancy number;\n"
       f"  MDB minimal detectable bias (α = {summary['reliability']['alpha']:g}, power "
       f"{summary['reliability']['power']:.0%}, δ0 = {summary['reliability']['delta0']:.2f}); "
-      "flags: * exceeds the critical value, max largest, weak r < 5 %, n/t not testable\n\n")
+      "flags: * exceeds the critical value, max largest, weak r < 5 %, n/t not testable (MDB —)\n\n")
     # Decimals per group, from its σ, so that each kind reads naturally.
     dec_s: dict[str, int] = {}
     dec_v: dict[str, int] = {}
@@ -536,7 +909,9 @@ def _residuals(w, summary: dict[str, Any]) -> None:
         obs = _observed_text(r, dv)
         vunit = "" if r["value_format"] == "dms" else r["value_unit"]
         stat = f"{abs(r['statistic']):7.2f}" if r["statistic"] is not None else f"{'n/t':>7}"
-        mdb = f"{r['mdb']:10.{d}f}" if r["mdb"] is not None else f"{'inf':>10}"
+        # Not testable: no bias of any size would be detected; "—", not a number.
+        mdb = f"{r['mdb']:9.{d}f}" if r["mdb"] is not None else f"{'—':>9}"
+        # A space before each number keeps the columns apart when a value outgrows its width.
         w(f"  {r['i']:>4} {r['kind'][:18]:<18}{pts[0]:>{pw}} {pts[1]:>{pw}} {pts[2]:>{pw}} {obs:>17} {vunit:<4}"
-          f"{r['residual']:10.{d}f}{r['sigma']:10.{d}f}{mdb} {r['sigma_unit']:<4}{stat}"
+          f" {r['residual']:9.{d}f} {r['sigma']:9.{d}f} {mdb} {r['sigma_unit']:<4}{stat}"
           f"{round(r['redundancy_percent'], 1) + 0.0:7.1f}  {' '.join(r['flags'])}".rstrip() + "\n")

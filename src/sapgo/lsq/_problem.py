@@ -171,7 +171,9 @@ def whitener(cov: np.ndarray, what: str = "covariance", ids: Sequence[str] | Non
     Returns
     -------
     ndarray, shape (n, m, m)
-        ``L⁻¹`` with ``cov[i] = L Lᵀ``.
+        ``L⁻¹`` with ``cov[i] = L Lᵀ``; an empty stack (a group of no
+        members, or of members with no components) gives an empty array of
+        the same shape.
 
     Raises
     ------
@@ -180,6 +182,9 @@ def whitener(cov: np.ndarray, what: str = "covariance", ids: Sequence[str] | Non
     """
     cov = np.asarray(cov, dtype=float)
     n, m, _ = cov.shape
+    if cov.size == 0:
+        # Nothing to factor (and ``reshape(0, -1)`` cannot infer a size).
+        return np.zeros(cov.shape)
     bad = ~np.all(np.isfinite(cov.reshape(n, -1)), axis=1)
     # Symmetry to rounding, judged on each matrix's own scale.
     scale = np.abs(np.diagonal(cov, axis1=1, axis2=2)).max(axis=1, initial=0.0)
