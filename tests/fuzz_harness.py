@@ -303,9 +303,9 @@ def synthetic_aicon_block() -> dict[str, bytes]:
     return dict(_AICON_CACHE)
 
 
-NETWORK_OPTS = (_opt("--confidence", 0, 1, "nan", 0.5, 0.9999, 0.99999), _opt("--tau"),
-                _opt("--alpha", 0, 1, "nan", "1e-12", 0.5), _opt("--power", 0, 1, 0.5), _opt("--snooping"),
-                _opt("--vce", "foerstner", "helmert", "minque"))
+STATISTICS_OPTS = (_opt("--alpha", 0, 1, "nan", "1e-12", 0.5), _opt("--power", 0, 1, 0.5), _opt("--snooping"),
+                   _opt("--vce", "foerstner", "helmert", "minque"))
+NETWORK_OPTS = (_opt("--confidence", 0, 1, "nan", 0.5, 0.9999, 0.99999), _opt("--tau"), *STATISTICS_OPTS)
 
 
 def _gama_xml(krumm: Path) -> bytes:
@@ -336,7 +336,8 @@ def all_seeds(*, shared: bool = False) -> list[Seed]:
                             ("inf", 0, 0)), QUIET, *STOPPING)
     seeds = [
         Seed("threed:18-23", "threed", apollo, ["threed", "{in}/model_18-23.toml"], threed_targets,
-             (_opt("--a-priori"), _opt("--corrections"), QUIET, *STOPPING), OUT_THREED),
+             (_opt("--a-priori"), _opt("--corrections"), QUIET, *STOPPING, *STATISTICS_OPTS, _opt("--reliability")),
+             OUT_THREED),
         Seed("threed-simulate:case1", "threed-simulate", sims,
              ["threed-simulate", "{in}/wong1975_case1.toml", "--cases", "2"],
              {"wong1975_case1.toml": "toml"}, threed_sim_opts, OUT_SIM),
@@ -348,7 +349,8 @@ def all_seeds(*, shared: bool = False) -> list[Seed]:
                    ("1e-200",) * 3, ("inf", 1, 1)),
               _opt("--units", "m", "mm", "km", "", "furlong", "nan"), _opt("--fix-scale"), QUIET), None),
         Seed("adjust:block", "adjust", block, ["adjust", "{in}/project.toml"], block_targets,
-             (_opt("--a-priori"), _opt("--corrections"), QUIET, *STOPPING), OUT_ADJUST),
+             (_opt("--a-priori"), _opt("--corrections"), QUIET, *STOPPING, *STATISTICS_OPTS, _opt("--reliability")),
+             OUT_ADJUST),
         Seed("network:quadrilateral", "network", net, ["network", "{in}/quadrilateral.dat"],
              {"quadrilateral.dat": "krumm"}, (QUIET, *STOPPING, *NETWORK_OPTS), ("report.txt",)),
         Seed("network:quadrilateral.xml", "network", {"quadrilateral.xml": _gama_xml(ex / "network" / "quadrilateral.dat")},
@@ -383,7 +385,8 @@ def all_seeds(*, shared: bool = False) -> list[Seed]:
               _opt("--camera-model", "brown", "aicon", "bogus"),
               _opt("--free", "", "ck", "R0", "bogus", "ck,ck", "c,x_p,y_p,k1,k2,k3,p1,p2", ",,,"),
               _opt("--prior", "k1=1e-5", "ck=0", "ck=nan", "foo", "ck=-1", "A1=1e-300", "=1", repeat=True),
-              _opt("--test-value", "nan", -1, 0, "inf", "1e-300", 3), QUIET, *STOPPING), OUT_AICON),
+              _opt("--test-value", "nan", -1, 0, "inf", "1e-300", 3), QUIET, *STOPPING, *STATISTICS_OPTS,
+              _opt("--reliability")), OUT_AICON),
         Seed("simulate:manifest", "simulate", study,
              ["simulate", "{in}/apollo15_ground_control.toml", "--cases", "2", "--workers", "1", "--no-plots"],
              {"apollo15_ground_control.toml": "toml"}, study_opts, OUT_STUDY),
