@@ -674,3 +674,16 @@ def test_benchmark_reproduces_the_shared_networks():
     assert len(outcomes) == 8
     assert all(o.status == "reproduced" for o in outcomes), [(o.name, o.status, o.notes) for o in outcomes]
     assert max(o.coord_units for o in outcomes) <= 0.5 and max(o.sigma_dev for o in outcomes) <= 0.02
+
+
+@pytest.mark.parametrize("line", ["A B 858.4272 1e308 0.005", "A B 1e300 0.005", "A B 858.4272 0.005 1e200",
+                                  "A B 858.4272 99999999999"])
+def test_absurd_magnitudes_are_one_line(tmp_path, line):
+    # Found by bench/fuzz.py: σ_c = 1e308 overflowed σ² = σ_c² + s·σ_s² (OverflowError).
+    from sapgo.errors import InputError
+    from sapgo.io.krumm import read_krumm
+    f = tmp_path / "net.dat"
+    f.write_text("[Coordinates]\nA 0 0\nB 858 0\nC 0 500\n[Datum]\nfix xA yA yB\n[Distances]\n" + line +
+                 "\nA C 500 0.005\nB C 991.3 0.005\n")
+    with pytest.raises(InputError, match=r"net\.dat:8.*beyond"):
+        read_krumm(f)

@@ -33,11 +33,60 @@ Units
     ``id x y [H]`` or ``id H``. **x is east, y north** (GNU Gama converts with
     ``axes-xy="en"``), H (or z) up, in metres; in a network of GNSS baselines
     the three may equally be geocentric X, Y, Z. A line of two numbers is a
-    height only. ``[Coordinates,Bdms,Ldms]`` (ellipsoidal latitude and
-    longitude) and ``[Ellipsoid]`` (the map projection that would turn them
-    into plane coordinates) are refused: sapgo carries no projection library
-    (its ids are still known, so that their observations are not refused once
-    more each).
+    height only.
+
+``[Coordinates,Bdms,Ldms]`` and ``[Ellipsoid]`` (ellipsoidal coordinates on a map grid)
+    ``[Coordinates,B<unit>,L<unit>]``, unit ``dms``, ``deg``, ``gon`` or
+    ``rad`` (columns in the order of the header): ``id B L [h]``, the
+    geodetic latitude B (north positive, within ±90°), longitude L (east
+    positive, within ±360°: Leick writes 291°10'03.11" for 68°49'57" W) and
+    the ellipsoidal height h [m]. An id ``name@n`` is the point ``name``
+    (Leick's files number their points ``Six#Mile@1`` and observe
+    ``Six#Mile``). The section may stand beside a plane ``[Coordinates]``,
+    whose x, y are then on the same grid. ``krumm2gama-local`` reads neither
+    section (its table of sections lacks them, and ``[HorizontalDistances]``:
+    it cannot convert Leick's files).
+
+    ``[Ellipsoid,unit]`` (unit of the meridian: ``dms`` or an angle unit as
+    above, ``gon`` by default), one line: ``a e² λ0 k0`` — semi-major axis
+    [m], first eccentricity squared (a second number above 1 is read as the
+    inverse flattening 1/f instead), central meridian, scale factor — or
+    ``name λ0 k0`` with a named ellipsoid (:data:`ELLIPSOIDS`: ``grs80a``,
+    the collection's name for GRS 80, and ``grs80``, ``wgs84``, ``bessel``,
+    ``hayford``, …; case-insensitive). Two more numbers, sapgo's extension,
+    give the false easting and northing [m]; without them both are 0, the
+    grid of the collection: the Leick examples' ``[Graphics]`` axes run
+    from 12 000 to 36 000 m east and 4 959 000 to 4 978 000 m north, i.e. x
+    is reckoned from λ0 = 291° and y from the equator, with no offset.
+
+    The points are projected to plane coordinates x (east), y (north) by the
+    **transverse Mercator** projection of that ellipsoid, λ0 and k0, through
+    pyproj (PROJ's exact ``tmerc``, :attr:`KrummProjection.definition`);
+    pyproj is optional (``pip install 'sapgo[crs]'``) and imported only
+    here, a file with these sections being refused in one line without it.
+    h becomes H. The B, L, h as written and the projection are kept as
+    :attr:`KrummNetwork.geographic` and :attr:`KrummNetwork.projection`.
+    Refused: ellipsoidal coordinates without ``[Ellipsoid]``, an
+    ``[Ellipsoid]`` without ellipsoidal coordinates (it would change
+    nothing: observations are never reduced), a 3-D network on a grid
+    (slope distances and zenith angles do not live on the plane), a scale
+    factor outside 0.5–1.5 and a point more than 90° of longitude from λ0
+    (where the projection folds over: a wrong sign, most likely).
+
+    **The observations are taken as grid observations, unreduced**: the
+    distances and angles are those of the plane of the projection. This is
+    what the collection's files hold (Leick's examples are adjusted on the
+    mapping plane). In Leick's 5.6 the grid distances between the points
+    as given differ from the observed by a median 0.19 m (σ 0.1–0.8 m),
+    the ellipsoidal ones by a median 2.5 m (they are 1/k0 − 1 = 400 ppm
+    longer); adjusted as grid observations the network keeps to the given
+    points (median shift 0.26 m; 6 m with the distances reduced from the
+    ellipsoid — the datum fixes no scale, so m0 cannot tell). Leick's 5.5
+    gives m0/σ0 = 0.6613 with no |w| above 1.4, and the σ0 its file states,
+    0.6611, is presumably Leick's own m0. The arc-to-chord corrections of
+    the angles (at most 0.7" there, σ 3") would move m0/σ0 to 0.651 or
+    0.673, by their sign. A file whose observations are ellipsoidal or
+    mark-to-mark has to reduce them itself.
 
 ``[Datum]``
     ``fix``, ``free`` and ``dyn`` switch the mode; names follow on the same or
@@ -174,6 +223,8 @@ from ..observations import (
     vertical_angle_group,
 )
 
+#: Largest magnitude of any number in a network file (as written, before units).
+NUMBER_LIMIT = 1e10
 GON = math.pi / 200.0
 ARCSEC = math.pi / (180.0 * 3600.0)
 ANGLE_UNITS = {"gon": GON, "mgon": GON * 1e-3, "c": GON * 1e-2, "cc": GON * 1e-4,
@@ -206,12 +257,9 @@ _OBSERVATION_SECTIONS = {
 }
 _TEXT_SECTIONS = {"Project": "project", "Source": "source", "Quelle": "source"}
 _OTHER_SECTIONS = {"Coordinates", "Datum", "Sigma0", "Graphics", "ApproximateOrientation", "ApproximateScale",
-                   "ApproximateAdditiveConstant", "Restrictions"}
-#: Sections of the collection that are refused, and why.
-_REFUSED_SECTIONS = {
-    "Ellipsoid": "an ellipsoid with a map projection is not supported (ellipsoidal coordinates would have to be "
-                 "projected to the plane; sapgo carries no projection library)",
-}
+                   "ApproximateAdditiveConstant", "Restrictions", "Ellipsoid"}
+#: Units of B and L in a ``[Coordinates,B…,L…]`` header.
+_GEOGRAPHIC_UNITS = ("dms", "deg", "gon", "rad")
 
 DistanceSigmaModel = Literal["auto", "linear-variance", "proportional"]
 
@@ -355,6 +403,143 @@ class KrummExtraUnknown:
     kinds: tuple[str, ...] = CALIBRATED_KINDS
 
 
+#: Named ellipsoids of ``[Ellipsoid]``: lower-case name → (a [m], 1/f, what it is).
+#: ``grs80a`` is the name the collection's files use (commented out beside
+#: the explicit ``6378137.000 0.00669438002``); the others are GNU Gama's ids
+#: of the common ellipsoids (``krumm2gama-local`` itself reads no ellipsoid).
+ELLIPSOIDS: dict[str, tuple[float, float, str]] = {
+    "grs80": (6378137.0, 298.257222101, "GRS 80"),
+    "grs80a": (6378137.0, 298.257222101, "GRS 80"),
+    "wgs84": (6378137.0, 298.257223563, "WGS 84"),
+    "wgs72": (6378135.0, 298.26, "WGS 72"),
+    "grs67": (6378160.0, 298.247167427, "GRS 67"),
+    "bessel": (6377397.155, 299.1528128, "Bessel 1841"),
+    "hayford": (6378388.0, 297.0, "Hayford 1909 (International 1924)"),
+    "international": (6378388.0, 297.0, "International 1924 (Hayford 1909)"),
+    "krassovski": (6378245.0, 298.3, "Krassovski 1940"),
+    # Defined by a and b = 6356583.8 m; 1/f = a / (a − b).
+    "clarke1866": (6378206.4, 6378206.4 / (6378206.4 - 6356583.8), "Clarke 1866"),
+    "airy": (6377563.396, 299.3249646, "Airy 1830"),
+}
+#: Bounds on a transverse Mercator scale factor: a typing error (9996 for
+#: 0.9996) is refused rather than shrinking the network.
+_SCALE_FACTOR_RANGE = (0.5, 1.5)
+
+
+@dataclass(frozen=True)
+class KrummProjection:
+    """The transverse Mercator grid of ``[Ellipsoid]``: ellipsoidal
+    coordinates B, L become plane coordinates x (east), y (north).
+
+    Attributes
+    ----------
+    ellipsoid : str
+        The name as written (``"grs80a"``), or ``""`` where a and e² (or 1/f)
+        were given.
+    a : float
+        Semi-major axis [m].
+    e2 : float
+        First eccentricity squared, ``e² = f (2 − f)``.
+    inverse_flattening : float
+        1/f (``inf`` for a sphere).
+    central_meridian : float
+        λ0 [rad], as written (291° stays 291°; it is the meridian of 291° − 360°).
+    scale_factor : float
+        k0 on the central meridian (0.9996 in UTM).
+    false_easting, false_northing : float
+        x0, y0 [m] added to the grid coordinates (0 and 0 unless the line
+        gives them: the grid of the Leick examples, whose ``[Graphics]`` axes
+        run from 12 000 m east and 4 959 000 m north).
+    line : int
+        Line of the file (from 1).
+    given : {"es", "rf"}
+        Which of e² and 1/f the definition passes on as written (the other
+        is derived): ``"es"`` for an explicit e², ``"rf"`` for an explicit
+        1/f or a named ellipsoid.
+    """
+
+    ellipsoid: str
+    a: float
+    e2: float
+    inverse_flattening: float
+    central_meridian: float
+    scale_factor: float
+    false_easting: float = 0.0
+    false_northing: float = 0.0
+    line: int = 0
+    given: Literal["es", "rf"] = "rf"
+
+    @property
+    def definition(self) -> str:
+        """The PROJ definition handed to :meth:`pyproj.CRS.from_proj4`
+        (``+proj=tmerc +a=… +rf=…|+es=… +lon_0=… +k_0=… +x_0=… +y_0=…``,
+        λ0 in degrees in (−180°, 180°]). PROJ's default transverse Mercator
+        is the exact series of Poder/Engsager (sub-millimetre within
+        thousands of kilometres of the central meridian)."""
+        lon0 = math.degrees(self.central_meridian)
+        # Undo the round trip through radians (291° → 290.99999999999994°): 1e-12° is 0.1 µm.
+        lon0 = round(lon0 - 360.0 * math.ceil((lon0 - 180.0) / 360.0), 12) + 0.0
+        shape = f"+es={self.e2!r}" if self.given == "es" else f"+rf={self.inverse_flattening!r}"
+        return (f"+proj=tmerc +a={self.a!r} {shape} +lon_0={lon0!r} +lat_0=0 +k_0={self.scale_factor!r} "
+                f"+x_0={self.false_easting!r} +y_0={self.false_northing!r} +units=m +no_defs")
+
+    def _transformer(self, inverse: bool = False):
+        import pyproj  # optional (sapgo[crs]); only networks with ellipsoidal coordinates need it
+
+        grid = pyproj.CRS.from_proj4(self.definition)
+        # The grid's own geographic CRS: the same ellipsoid, so no datum shift.
+        pair = (grid, grid.geodetic_crs) if inverse else (grid.geodetic_crs, grid)
+        return pyproj.Transformer.from_crs(*pair, always_xy=True)
+
+    def to_grid(self, latitude: np.ndarray | float, longitude: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """Grid coordinates x (east), y (north) [m] of B, L [rad].
+
+        Raises
+        ------
+        ImportError
+            Without pyproj (``pip install 'sapgo[crs]'``).
+        pyproj.exceptions.ProjError
+            Where PROJ cannot project a point.
+        """
+        x, y = self._transformer().transform(np.asarray(longitude, dtype=float), np.asarray(latitude, dtype=float),
+                                             radians=True, errcheck=True)
+        return np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+
+    def to_geographic(self, x: np.ndarray | float, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """B, L [rad] of grid coordinates x (east), y (north) [m]; L in
+        (−π, π]. The inverse of :meth:`to_grid`; needs pyproj as it does."""
+        lon, lat = self._transformer(inverse=True).transform(np.asarray(x, dtype=float), np.asarray(y, dtype=float),
+                                                             radians=True, errcheck=True)
+        return np.asarray(lat, dtype=float), np.asarray(lon, dtype=float)
+
+
+@dataclass(frozen=True)
+class KrummGeographicPoint:
+    """A point of ``[Coordinates,B…,L…]`` as the file gave it.
+
+    Attributes
+    ----------
+    latitude : float
+        Ellipsoidal (geodetic) latitude B [rad], north positive.
+    longitude : float
+        Ellipsoidal longitude L [rad], east positive, as written (291°10'03"
+        stays 291°10'03", the meridian of −68°49'57").
+    height : float
+        Ellipsoidal height h [m]; NaN where not given.
+    line : int
+        Line of the file (from 1).
+    label : str
+        What followed ``@`` in the id as written (``"1"`` of
+        ``Six#Mile@1``: Leick's point number), or ``""``.
+    """
+
+    latitude: float
+    longitude: float
+    height: float
+    line: int
+    label: str = ""
+
+
 @dataclass
 class KrummNetwork:
     """A Krumm-format network file, read and converted to SI units.
@@ -391,6 +576,14 @@ class KrummNetwork:
         Restrictions (conditions between unknowns), in the order of the file.
     extra_unknowns : list of KrummExtraUnknown
         Additional unknowns (scale and additive constant of distances).
+    projection : KrummProjection or None
+        The transverse Mercator grid of ``[Ellipsoid]`` that turned the
+        points of ``[Coordinates,B…,L…]`` into :attr:`coordinates`; None
+        without ellipsoidal coordinates.
+    geographic : dict of str to KrummGeographicPoint
+        B, L (and h) of each point of ``[Coordinates,B…,L…]``, by id, as the
+        file gave them; the grid x, y of these points are in
+        :attr:`coordinates` (and their h, where given, as H).
     """
 
     path: str
@@ -409,6 +602,8 @@ class KrummNetwork:
     clusters: list[KrummCluster] = field(default_factory=list)
     conditions: list[KrummCondition] = field(default_factory=list)
     extra_unknowns: list[KrummExtraUnknown] = field(default_factory=list)
+    projection: KrummProjection | None = None
+    geographic: dict[str, KrummGeographicPoint] = field(default_factory=dict)
 
     @property
     def components(self) -> tuple[str, ...]:
@@ -649,6 +844,14 @@ class _Reader:
         self.restrictions: list[tuple[str, int, tuple, list[str]]] = []
         self.extra: dict[str, KrummExtraUnknown] = {}
         self.dyn_declared: int = 0
+        #: Points of [Coordinates,B…,L…], and the headers (line, text) of those sections.
+        self.geo_points: dict[str, KrummGeographicPoint] = {}
+        self.geo_headers: list[tuple[int, str]] = []
+        #: [Ellipsoid]: its header (line, text), and whether it or its line was refused.
+        self.ellipsoid_header: tuple[int, str] | None = None
+        self.ellipsoid_failed = False
+        self.geo_refused = False
+        self.projection: KrummProjection | None = None
 
     # -- primitives -------------------------------------------------------------
     def error(self, message: str, line: int | None, field_: str | None = None) -> InputError:
@@ -668,6 +871,9 @@ class _Reader:
         v = float(num)
         if not math.isfinite(v):
             raise self.error(f"{token!r} is not a finite number", line, what)
+        if abs(v) > NUMBER_LIMIT:
+            raise self.error(f"{token!r} is beyond ±{NUMBER_LIMIT:g}, the largest value a network file may hold",
+                             line, what)
         unit = (marks or {}).get(suffix, suffix) if suffix else default
         if unit not in units:
             raise self.error(f"{token!r} is not a number (or a number with a unit mark, one of "
@@ -681,6 +887,11 @@ class _Reader:
         v = float(token)
         if not math.isfinite(v):
             raise self.error(f"{token!r} is not a finite number", line, what)
+        if abs(v) > NUMBER_LIMIT:
+            # No survey quantity comes near (10⁷ km in metres, a σ² of 100 km squared);
+            # beyond, squares and sums overflow.
+            raise self.error(f"{token!r} is beyond ±{NUMBER_LIMIT:g}, the largest value a network file may hold",
+                             line, what)
         return v
 
     def length(self, token: str, line: int, what: str, default: str = "m") -> tuple[float, str]:
@@ -696,6 +907,9 @@ class _Reader:
             mi_v, s_v = float(mi or 0), float(s or 0)
             if mi_v >= 60 or s_v >= 60:
                 raise self.error(f"{token!r}: minutes and seconds must be below 60", line, what)
+            if float(d) > NUMBER_LIMIT:
+                raise self.error(f"{token!r} is beyond ±{NUMBER_LIMIT:g}°, the largest value a network file may "
+                                 "hold", line, what)
             v = (float(d) + mi_v / 60.0 + s_v / 3600.0) * math.pi / 180.0
             return (-v if sign == "-" else v), "dms"
         m = _QUANTITY.match(token)
@@ -748,7 +962,12 @@ class _Reader:
                 elif section == "Graphics":
                     continue
                 elif section == "Coordinates":
-                    self.coordinate(tokens, lineno, state)
+                    if state.get("geographic"):
+                        self.geographic_point(tokens, lineno, state)
+                    else:
+                        self.coordinate(tokens, lineno, state)
+                elif section == "Ellipsoid":
+                    self.ellipsoid(tokens, lineno, state)
                 elif section == "Datum":
                     self.datum(line, lineno, state)
                 elif section == "Sigma0":
@@ -802,19 +1021,35 @@ class _Reader:
         name, units = parts[0], parts[1:]
         state: dict = {"name": name, "sigma": None, "sigma_s": 0.0, "header_line": lineno, "cov": None}
         if name == "Coordinates" and units:
-            # Refused; its ids are still remembered (as known but without plane
-            # coordinates), so that every observation of them is not refused again.
             state["geographic"] = True
-            if any(u[:1] and u[:1] in "BL" for u in units):
-                self.note(self.error(f"section [{line[1:-1]}]: ellipsoidal (geographic) coordinates are not "
-                                     "supported (they would need a map projection to plane coordinates; sapgo "
-                                     "carries no projection library)", lineno))
-            else:
-                self.note(self.error(f"section [{name}] takes no units (coordinates are in metres)", lineno))
+            try:
+                state["columns"] = self.geographic_columns(units, line[1:-1], lineno)
+            except InputError as exc:
+                # Noted, not raised: the section is still read, its ids remembered (as known
+                # but without coordinates), so that every observation of them is not refused again.
+                self.note(exc)
+                state["opaque"] = self.geo_refused = True
+                return name, state
+            self.geo_headers.append((lineno, line[1:-1]))
             return name, state
-        if name in _REFUSED_SECTIONS:
-            self.note(self.error(f"section [{line[1:-1]}]: {_REFUSED_SECTIONS[name]}", lineno))
-            return None, {"skip": True}
+        if name == "Ellipsoid":
+            if self.ellipsoid_header is not None:
+                self.ellipsoid_failed = True
+                raise self.error(f"a second [Ellipsoid] section (first on line {self.ellipsoid_header[0]}); a "
+                                 "network has one projection", lineno)
+            self.ellipsoid_header = (lineno, line[1:-1])
+            if len(units) > 1:
+                self.ellipsoid_failed = True
+                raise self.error(f"section [{line[1:-1]}]: at most one unit (of the central meridian), got {units}",
+                                 lineno)
+            state["unit"] = units[0] if units else "gon"
+            if state["unit"] != "dms":
+                try:
+                    self.angle_unit(state["unit"], lineno)
+                except InputError:
+                    self.ellipsoid_failed = True
+                    raise
+            return name, state
         if name in _TEXT_SECTIONS or name in ("Coordinates", "Datum", "Sigma0", "Graphics", "Restrictions",
                                               "ApproximateScale"):
             if units:
@@ -882,12 +1117,111 @@ class _Reader:
             raise self.error(f"unknown angle unit {unit!r} (expected dms or one of {sorted(ANGLE_UNITS)})", lineno)
         return ANGLE_UNITS[unit]
 
-    def coordinate(self, tokens: list[str], lineno: int, state: dict) -> None:
-        if state.get("geographic"):
-            # Refused at the header; the ids are remembered so that the
+    def geographic_columns(self, units: list[str], header: str, lineno: int) -> tuple[tuple[str, str], ...]:
+        """``(("B", unit), ("L", unit))`` in the order of a ``[Coordinates,B…,L…]`` header."""
+        expected = (f"[Coordinates,B<unit>,L<unit>] (ellipsoidal latitude and longitude, unit one of "
+                    f"{', '.join(_GEOGRAPHIC_UNITS)}, e.g. [Coordinates,Bdms,Ldms]); plane coordinates take no units")
+        cols = tuple((u[:1], u[1:]) for u in units)
+        if len(cols) != 2 or {c for c, _ in cols} != {"B", "L"}:
+            raise self.error(f"section [{header}]: expected {expected}", lineno)
+        for c, u in cols:
+            if u not in _GEOGRAPHIC_UNITS:
+                raise self.error(f"section [{header}]: unknown unit {u!r} of {c} (expected {c}dms, {c}deg, {c}gon "
+                                 f"or {c}rad)", lineno)
+        return cols
+
+    def geographic_point(self, tokens: list[str], lineno: int, state: dict) -> None:
+        """``id B L [h]`` of ``[Coordinates,B…,L…]`` (columns as in the header)."""
+        if state.get("opaque"):
+            # The header was refused; the ids are remembered so that the
             # observations of these points do not each raise another error.
-            self.opaque.update({tokens[0], tokens[0].split("@")[0]})
+            self.opaque.update({tokens[0], tokens[0].rpartition("@")[0] or tokens[0]})
             return
+        cols = state["columns"]
+        name, at, label = tokens[0].rpartition("@")
+        # Leick's files write id@number (Six#Mile@1) and observe the point as Six#Mile.
+        pid, label = (name, label) if at and name and label else (tokens[0], "")
+        if pid in self.coords:
+            raise self.error(f"point {pid!r} listed twice (first on line {self.coords[pid][1]})", lineno, "id")
+        try:
+            if len(tokens) not in (3, 4):
+                raise self.error(f"expected 'id {cols[0][0]} {cols[1][0]} [h]' (h: ellipsoidal height [m]), got "
+                                 f"{len(tokens)} fields", lineno)
+            values: dict[str, float] = {}
+            for (c, unit), tok in zip(cols, tokens[1:3]):
+                v = self.angle(tok, unit, lineno, c)[0]
+                limit = 90.0 if c == "B" else 360.0
+                if not abs(v) <= math.radians(limit):
+                    raise self.error(f"{tok!r}: {'a latitude' if c == 'B' else 'a longitude'} lies within "
+                                     f"±{limit:g}°", lineno, c)
+                values[c] = v
+            h = self.length(tokens[3], lineno, "h")[0] if len(tokens) == 4 else math.nan
+        except InputError:
+            # Known, so that its observations raise no further errors.
+            self.coords[pid] = ([math.nan] * 3, lineno)
+            self.broken.add(pid)
+            raise
+        self.geo_points[pid] = KrummGeographicPoint(values["B"], values["L"], h, lineno, label)
+        self.coords[pid] = ([math.nan, math.nan, h], lineno)   # x, y from the projection (finish)
+
+    def ellipsoid(self, tokens: list[str], lineno: int, state: dict) -> None:
+        """``a e²|1/f λ0 k0 [x0 y0]`` or ``name λ0 k0 [x0 y0]`` of ``[Ellipsoid]``."""
+        try:
+            self.projection = self.projection_of(tokens, lineno, state["unit"])
+        except InputError:
+            self.ellipsoid_failed = True
+            raise
+
+    def projection_of(self, tokens: list[str], lineno: int, unit: str) -> KrummProjection:
+        if self.projection is not None or self.ellipsoid_failed:
+            raise self.error("[Ellipsoid] has one line (the ellipsoid, central meridian and scale factor); this "
+                             "is a second", lineno)
+        explicit = bool(re.fullmatch(_NUMBER, tokens[0]))
+        shape = ["a", "e2"] if explicit else ["ellipsoid"]
+        names = [*shape, "central_meridian", "scale_factor", "false_easting", "false_northing"]
+        need = len(shape) + 2
+        usage = (f"expected '{' '.join(names[:need])} [false_easting false_northing]' "
+                 f"({'e2: first eccentricity squared below 1, or 1/f above 1' if explicit else 'or a e2'})")
+        if len(tokens) < need or len(tokens) == need + 1:
+            missing = names[len(tokens)]
+            raise self.error(f"[Ellipsoid]: {usage}; the {missing} is missing", lineno, missing)
+        if len(tokens) > need + 2:
+            raise self.error(f"[Ellipsoid]: {usage}, got {len(tokens)} fields", lineno)
+        if explicit:
+            a = self.length(tokens[0], lineno, "a")[0]
+            second = self.number(tokens[1], lineno, "e2")
+            if not a > 0:
+                raise self.error(f"the semi-major axis must be positive, got {tokens[0]}", lineno, "a")
+            if 0 <= second < 1:
+                e2, rf, given = second, (math.inf if second == 0 else 1.0 / (1.0 - math.sqrt(1.0 - second))), "es"
+            elif second > 1:
+                rf, given = second, "rf"
+                e2 = (2.0 - 1.0 / rf) / rf
+            else:
+                raise self.error(f"{tokens[1]!r} is neither a first eccentricity squared (0 ≤ e² < 1) nor an "
+                                 "inverse flattening (1/f > 1)", lineno, "e2")
+            label = ""
+        else:
+            key = tokens[0].lower()
+            if key not in ELLIPSOIDS:
+                raise self.error(f"unknown ellipsoid {tokens[0]!r} (known: {', '.join(ELLIPSOIDS)}; or give a and "
+                                 "e²)", lineno, "ellipsoid")
+            a, rf, _ = ELLIPSOIDS[key]
+            e2, given, label = (2.0 - 1.0 / rf) / rf, "rf", tokens[0]
+        k = len(shape)
+        lon0 = self.angle(tokens[k], unit, lineno, "central_meridian")[0]
+        if not abs(lon0) <= 2.0 * math.pi:
+            raise self.error(f"{tokens[k]!r}: a meridian lies within ±360°", lineno, "central_meridian")
+        k0 = self.number(tokens[k + 1], lineno, "scale_factor")
+        lo, hi = _SCALE_FACTOR_RANGE
+        if not lo < k0 < hi:
+            raise self.error(f"scale factor {tokens[k + 1]} is not that of a transverse Mercator grid (between {lo:g} "
+                             f"and {hi:g}; 0.9996 in UTM)", lineno, "scale_factor")
+        x0, y0 = ((self.length(tokens[k + 2], lineno, "false_easting")[0],
+                   self.length(tokens[k + 3], lineno, "false_northing")[0]) if len(tokens) == need + 2 else (0.0, 0.0))
+        return KrummProjection(label, a, e2, rf, lon0, k0, x0, y0, lineno, given)
+
+    def coordinate(self, tokens: list[str], lineno: int, state: dict) -> None:
         if len(tokens) not in (2, 3, 4):
             raise self.error(f"expected 'id x y [H]' or 'id H', got {len(tokens)} fields", lineno)
         pid = tokens[0]
@@ -1135,11 +1469,12 @@ class _Reader:
     # -- the checks that need the whole file ---------------------------------------
     def finish(self) -> None:
         net = self.net
+        net.dimension = max(self.dims, default=0)
+        self.project()
         if not self.coords and not self.opaque:
             self.problems.append((None, None, "no [Coordinates] section (or it is empty)"))
         if not self.raws and not self.dyn_rows and not self.observation_problem and not self.ref_azimuths:
             self.problems.append((None, None, "no observations"))
-        net.dimension = max(self.dims, default=0)
         net.ids = list(self.coords)
         net.coordinates = (np.array([self.coords[p][0] for p in net.ids], dtype=float) if net.ids
                            else np.zeros((0, 3)))
@@ -1168,6 +1503,84 @@ class _Reader:
                                  "observes neither", e.line))
         if not unknown_points:
             self.check_components()
+
+    def project(self) -> None:
+        """Grid x, y of the points of ``[Coordinates,B…,L…]`` by the projection
+        of ``[Ellipsoid]``; where that cannot be done, one problem, and the
+        points become known ids without coordinates."""
+        net = self.net
+        if not self.geo_headers:
+            if self.ellipsoid_header is not None and not self.ellipsoid_failed and not self.geo_refused:
+                line, header = self.ellipsoid_header
+                self.note(self.error(f"section [{header}] without ellipsoidal coordinates is not supported: it "
+                                     "defines the grid of [Coordinates,B…,L…] (e.g. [Coordinates,Bdms,Ldms]), and "
+                                     "the file has none (observations are taken on the plane of the coordinates as "
+                                     "they stand; sapgo reduces none to a grid)", line))
+            return
+        line, header = self.geo_headers[0]
+        reason = None
+        if self.projection is None:
+            if not self.ellipsoid_failed:
+                reason = (f"section [{header}]: ellipsoidal coordinates need an [Ellipsoid] section (the ellipsoid, "
+                          "central meridian and scale factor of the transverse Mercator grid they are projected to)")
+        elif net.dimension == 3:
+            reason = (f"section [{header}]: ellipsoidal coordinates are projected to a transverse Mercator grid, a "
+                      "plane: a 3-D network (slope distances, vertical or zenith angles, baselines, position angles) "
+                      "cannot be adjusted on it")
+        else:
+            try:
+                import pyproj  # noqa: F401 -- optional (sapgo[crs]), only for these sections
+            except ImportError:
+                reason = (f"section [{header}]: projecting ellipsoidal coordinates to the grid of [Ellipsoid] needs "
+                          "pyproj, which is not installed (pip install 'sapgo[crs]')")
+        if reason is not None or self.projection is None:
+            if reason is not None:
+                self.note(self.error(reason, line))
+            for pid in self.geo_points:
+                del self.coords[pid]
+                self.opaque.add(pid)
+            return
+        proj = self.projection
+        ids, pts = [], []
+        for pid, g in self.geo_points.items():
+            dl = math.remainder(g.longitude - proj.central_meridian, 2.0 * math.pi)
+            if abs(dl) > 0.5 * math.pi:
+                # PROJ would return coordinates: from the far side of the fold, no map of the point.
+                self.note(self.error(f"point {pid!r} lies {math.degrees(abs(dl)):.1f}° of longitude from the central "
+                                     f"meridian of [Ellipsoid] (line {proj.line}); the transverse Mercator grid "
+                                     "ends at 90° (is the sign of L or of the meridian wrong?)", g.line, "L"))
+                self.broken.add(pid)
+                continue
+            ids.append(pid)
+            pts.append(g)
+        from pyproj.exceptions import ProjError
+        x = y = np.zeros(0)
+        try:
+            if pts:
+                x, y = proj.to_grid(np.array([g.latitude for g in pts]), np.array([g.longitude for g in pts]))
+            ok = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(y)))
+        except ProjError:
+            ok = False
+        if not ok:
+            # Point by point, to name those PROJ cannot project.
+            x, y = np.full(len(pts), math.nan), np.full(len(pts), math.nan)
+            for k, g in enumerate(pts):
+                why = "the grid coordinates are not finite"
+                try:
+                    xk, yk = proj.to_grid(g.latitude, g.longitude)
+                    x[k], y[k] = float(xk), float(yk)
+                except ProjError as exc:
+                    why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                if not (math.isfinite(x[k]) and math.isfinite(y[k])):
+                    self.note(self.error(f"point {ids[k]!r} cannot be projected to the grid of [Ellipsoid] (line "
+                                         f"{proj.line}): {why}", g.line, "L"))
+        for k, pid in enumerate(ids):
+            if math.isfinite(x[k]) and math.isfinite(y[k]):
+                self.coords[pid][0][:2] = [float(x[k]), float(y[k])]
+            else:
+                self.broken.add(pid)
+        net.projection = proj
+        net.geographic = dict(self.geo_points)
 
     def resolve_reference_azimuths(self) -> None:
         """Angles to reference points become azimuths (see the module text)."""
