@@ -89,3 +89,12 @@ def test_cli_refuses_bad_options(tmp_path, capsys, args):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "sapgo: error" in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("args", [["--workers", "2"], ["--a-priori"], ["--stop", "wong1974"]])
+def test_cli_refuses_options_the_vce_study_does_not_use(tmp_path, capsys, args):
+    out = tmp_path / "x"
+    assert main(["simulate", "vce", "--cases", "2", "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not used by the vce experiment" in err
+    assert not out.exists()

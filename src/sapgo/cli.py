@@ -192,6 +192,14 @@ def _cmd_study(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             plots = False
     if args.experiment == "vce":
+        unused = [o for o, given in (("--workers", args.workers), ("--scheduler", args.scheduler),
+                                     ("--a-priori", args.a_priori), ("--stop", args.stop),
+                                     ("--tolerance", args.tolerance), ("--max-iterations", args.max_iterations))
+                  if given]
+        if unused:
+            # The VCE study runs its cases in this process, a posteriori, with the default stopping rule.
+            raise InputError(f"{', '.join(unused)} {'is' if len(unused) == 1 else 'are'} not used by the vce "
+                             "experiment", field=unused[0])
         from .io.vce_study_report import vce_study_csv, vce_study_summary, vce_study_text_report
         from .simulate import apollo15_vce_study
         st = apollo15_vce_study(cases=args.cases or 200, seed=args.seed or 0, sigma_v=args.sigma_v,
