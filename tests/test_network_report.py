@@ -448,3 +448,310 @@ def test_orientation_unknowns_and_the_unit_of_the_point_shift(tmp_path):
     assert s["extra_unknowns"] == [] and s["restrictions"] == []
     assert s["general"]["unknowns_by_set"] == {"points": 20, "orientations": 12}
     assert s["general"]["redundancy_check"]["agrees"]
+
+
+# -- a network given in latitude/longitude: its results back on the ellipsoid ------------------
+
+NO_PYPROJ = "pyproj is not installed (pip install 'sapgo[crs]'): a network on a transverse Mercator grid is not read"
+#: Offsets (ΔB, ΔL) [°] of the points from the network's origin; A and B are held fixed.
+GEO_OFFSETS = {"A": (0.0, 0.0), "B": (0.025, 0.05), "C": (-0.015, 0.045), "D": (0.018, 0.015), "E": (-0.002, 0.075)}
+GEO_SECTION = "Adjusted geographic coordinates"
+
+
+def projected_network(tmp_path: Path, *, origin: tuple[float, float] = (48.13, 11.56), meridian: float = 9.0,
+                      unit: str = "dms", plane_point: bool = False, seed: int = 7, name: str = "geo.dat"):
+    """A synthetic network on a GRS 80 transverse Mercator grid (k0 0.9996,
+    false easting 500 km): observations simulated on the grid from the true
+    B, L (the reader takes them as grid observations), A and B fixed, the
+    others given 0.00003° south-west of the truth (~3 m) for the adjustment
+    to move; ``plane_point`` adds F in a plane ``[Coordinates]`` on the same
+    grid (no given B, L). Returns the path, the network, the adjustment, the
+    summary, the text and the given B, L [rad] as the file states them."""
+    from test_krumm_projection import dms, parse_dms
+
+    from sapgo.io.krumm import ELLIPSOIDS, KrummProjection
+
+    def text(deg: float) -> str:
+        return dms(deg) if unit == "dms" else f"{deg / (0.9 if unit == 'gon' else 1.0):.12f}"
+
+    def back(t: str) -> float:
+        return parse_dms(t) if unit == "dms" else float(t) * (0.9 if unit == "gon" else 1.0)
+
+    a, rf, _ = ELLIPSOIDS["grs80"]
+    mer = text(meridian)
+    proj = KrummProjection("grs80", a, (2 - 1 / rf) / rf, rf, math.radians(back(mer)), 0.9996, 500_000.0, 0.0)
+    true_bl = {p: (origin[0] + db, origin[1] + dl) for p, (db, dl) in GEO_OFFSETS.items()}
+    if plane_point:
+        true_bl["F"] = (origin[0] + 0.010, origin[1] + 0.030)
+    true_text = {p: (text(b), text(lon)) for p, (b, lon) in true_bl.items()}
+    truth = {p: np.array([float(v) for v in proj.to_grid(math.radians(back(b)), math.radians(back(lon)))])
+             for p, (b, lon) in true_text.items()}
+    rng = np.random.default_rng(seed)
+    sd, sa = 0.002, math.radians(1 / 3600)
+
+    def bearing(p: str, q: str) -> float:
+        d = truth[q] - truth[p]
+        return math.atan2(d[0], d[1])
+
+    pairs = [("A", "B"), ("A", "C"), ("A", "D"), ("B", "D"), ("B", "E"), ("C", "E"), ("C", "D"), ("D", "E"),
+             ("A", "E")] + ([("F", "A"), ("F", "C"), ("F", "D")] if plane_point else [])
+    triples = [("A", "B", "C"), ("A", "C", "D"), ("B", "D", "E"), ("C", "E", "A"), ("D", "A", "E"), ("E", "C", "B")]
+    dist = "".join(f"{p} {q} {np.linalg.norm(truth[q] - truth[p]) + rng.normal(0, sd):.5f} {sd}\n" for p, q in pairs)
+    beta = [(bearing(s, f) - bearing(s, b)) % (2 * math.pi) + rng.normal(0, sa) for s, b, f in triples]
+    ang = "".join(f"{s} {b} {f} {dms(math.degrees(v), 4)} 1\"\n" for (s, b, f), v in zip(triples, beta))
+    given = {p: (t if p in "AB" else (text(back(t[0]) - 3e-5), text(back(t[1]) - 3e-5)))
+             for p, t in true_text.items() if p != "F"}
+    coords = "".join(f"{p} {b} {lon}\n" for p, (b, lon) in given.items())
+    plane = (f"[Coordinates]\nF {truth['F'][0] + 1.0:.4f} {truth['F'][1] - 2.0:.4f}\n" if plane_point else "")
+    path = write(tmp_path, f"[Ellipsoid,{unit}]\ngrs80 {mer} 0.9996 500000 0\n[Coordinates,B{unit},L{unit}]\n"
+                           f"{coords}{plane}[Datum]\nfix xA yA xB yB\n[Distances]\n{dist}[Angles,dms,s]\n{ang}", name)
+    net, res, summary, report = report_of(path)
+    given_rad = {p: (math.radians(back(b)), math.radians(back(lon))) for p, (b, lon) in given.items()}
+    return path, net, res, summary, report, given_rad
+
+
+def geographic_rows(text: str) -> dict[str, list[str]]:
+    body = section(text, GEO_SECTION)
+    return {line.split()[0]: line.split() for line in body.splitlines()
+            if re.match(r"^\s+[A-F]\s+-?\d", line)}
+
+
+def printed_angle(cell: str, unit: str) -> float:
+    """Radians of a printed B or L."""
+    from test_krumm_projection import parse_dms
+    if unit == "dms":
+        return math.radians(parse_dms(cell))
+    return float(cell) * {"deg": math.pi / 180, "gon": math.pi / 200, "rad": 1.0}[unit]
+
+
+def last_digit(cell: str, unit: str) -> float:
+    """Radians of one unit of the last printed digit."""
+    dec = len(cell.rstrip('"').split(".")[1])
+    return 10.0 ** -dec * {"dms": math.pi / 648000, "deg": math.pi / 180, "gon": math.pi / 200}[unit]
+
+
+@pytest.mark.parametrize("unit, origin, meridian", [
+    ("dms", (48.13, 11.56), 9.0),          # UTM 32 N, 2.6° east of the central meridian
+    ("deg", (48.13, 11.56), 9.0),
+    ("gon", (48.13, 11.56), 11.56),        # A on the central meridian
+    ("dms", (44.85, 291.15), 291.0),       # Leick's way: west longitudes written beyond 180°
+    ("dms", (-33.9, 18.4), 15.0),          # southern hemisphere
+])
+def test_geographic_coordinates_round_trip_in_the_files_unit(tmp_path, unit, origin, meridian):
+    pytest.importorskip("pyproj", reason=NO_PYPROJ)
+    path, net, res, s, text, given = projected_network(tmp_path, origin=origin, meridian=meridian, unit=unit)
+    # Right after the grid coordinates, before the orientations and the ellipses.
+    i = text.index(f"\n{GEO_SECTION}\n")
+    assert text.index("\nAdjusted coordinates\n") < i < text.index("\nMean errors and error ellipses\n")
+    assert "Orientation unknowns" not in text[:i]
+    rows = geographic_rows(text)
+    assert set(rows) == set("ABCDE")
+    assert f"B [{unit}]" in section(text, GEO_SECTION) and f"L [{unit}]" in section(text, GEO_SECTION)
+    by_id = {p["point"]: p for p in s["points"]}
+    ps = res.problem.parameter_sets["points"]
+    for pid in "ABCDE":
+        p, cells = by_id[pid], rows[pid]
+        assert cells[1] == p["latitude_text"] and cells[2] == p["longitude_text"]
+        b, lon = printed_angle(cells[1], unit), printed_angle(cells[2], unit)
+        # One unit of the last digit is the grid's half millimetre at most, and not far below it.
+        step = last_digit(cells[1], unit)
+        assert 0.05e-3 < net.projection.a * step <= 0.5e-3, (cells[1], step)
+        assert last_digit(cells[2], unit) == step
+        # The printed L is written as the file writes it (291°…, not −68°…).
+        assert abs(lon - given[pid][1]) < 1e-4
+        x, y = res.values["points"][ps.ids.index(pid), :2]
+        b0, l0 = (float(v) for v in net.projection.to_geographic(x, y))
+        assert abs(b - b0) <= 0.5 * step + 1e-15 and abs(math.remainder(lon - l0, 2 * math.pi)) <= 0.5 * step + 1e-15
+        assert p["latitude"] == pytest.approx(math.degrees(b0), abs=1e-13)
+        assert -180 < p["longitude"] <= 180 and p["longitude"] == pytest.approx(math.degrees(l0), abs=1e-12)
+    for pid in "AB":
+        # Held fixed, so the grid position is the given B, L projected: back within 1e-9″.
+        p = by_id[pid]
+        assert abs(p["latitude"] - math.degrees(given[pid][0])) * 3600 < 1e-9
+        assert abs(math.remainder(math.radians(p["longitude"]) - given[pid][1], 2 * math.pi)) < math.radians(1e-9 / 3600)
+        # The printed B, L: the given ones to the printed digits.
+        for cell, value in zip(rows[pid][1:3], given[pid]):
+            assert abs(printed_angle(cell, unit) - value) <= 0.5 * last_digit(cell, unit) * (1 + 1e-9)
+        assert abs(p["shift_north"]) < 1e-7 and abs(p["shift_east"]) < 1e-7
+        assert rows[pid][3:7] == ["0.0000", "0.0000", "fixed", "fixed"]
+    # The free points were given 0.00003° south and west of the truth: the adjustment moves them back,
+    # and the shift on the ground is the grid shift turned by γ and divided by k.
+    for pid in "CDE":
+        p = by_id[pid]
+        i = ps.ids.index(pid)
+        dx, dy = res.values["points"][i, :2] - net.coordinates[net.ids.index(pid), :2]
+        g, k = math.radians(p["convergence_deg"]), p["scale_factor"]
+        north, east = (-math.sin(g) * dx + math.cos(g) * dy) / k, (math.cos(g) * dx + math.sin(g) * dy) / k
+        assert p["shift_north"] == pytest.approx(north, abs=2e-5) and p["shift_east"] == pytest.approx(east, abs=2e-5)
+        b = given[pid][0]
+        assert p["shift_north"] == pytest.approx(3e-5 * math.pi / 180 * 6.37e6, rel=0.01)
+        assert p["shift_east"] == pytest.approx(3e-5 * math.pi / 180 * 6.39e6 * math.cos(b), rel=0.01)
+        assert float(rows[pid][3]) == pytest.approx(p["shift_north"], abs=5e-5)
+
+
+# sign: +1 where the network lies east of the central meridian, −1 west of it.
+@pytest.mark.parametrize("origin, meridian, sign", [((48.13, 11.56), 9.0, 1), ((-33.9, 18.4), 15.0, 1),
+                                                    ((48.13, 11.56), 11.7, -1), ((-33.9, 18.4), 21.0, -1)])
+def test_scale_factor_and_convergence_are_projs_and_the_closed_forms(tmp_path, origin, meridian, sign):
+    pyproj = pytest.importorskip("pyproj", reason=NO_PYPROJ)
+    path, net, res, s, text, given = projected_network(tmp_path, origin=origin, meridian=meridian)
+    proj = net.projection
+    f = pyproj.Proj(proj.definition).get_factors([p["longitude"] for p in s["points"]],
+                                                 [p["latitude"] for p in s["points"]])
+    a, e2 = proj.a, proj.e2
+    ep2 = e2 / (1 - e2)
+    rows = geographic_rows(text)
+    for j, p in enumerate(s["points"]):
+        k, g = p["scale_factor"], p["convergence_deg"]
+        assert k == pytest.approx(f.meridional_scale[j], abs=1e-10) and k == pytest.approx(f.parallel_scale[j],
+                                                                                             abs=1e-10)
+        assert g == pytest.approx(f.meridian_convergence[j], abs=1e-12)
+        # East of the central meridian grid north lies east of true north in the north, west in the south.
+        assert math.copysign(1, g) == sign * math.copysign(1, origin[0])
+        # Independently: finite differences of the projection itself. True north on the grid is
+        # ∂(x, y)/∂B, of length k·M; true east ∂(x, y)/∂L, of length k·N·cos B.
+        # h = 1e-5 rad (64 m): PROJ's nanometres would swamp a shorter step.
+        b, lon, h = math.radians(p["latitude"]), math.radians(p["longitude"]), 1e-5
+        xn = np.array([float(v) for v in proj.to_grid(b + h, lon)]) - [float(v) for v in proj.to_grid(b - h, lon)]
+        xe = np.array([float(v) for v in proj.to_grid(b, lon + h)]) - [float(v) for v in proj.to_grid(b, lon - h)]
+        w = math.sqrt(1 - e2 * math.sin(b) ** 2)
+        assert np.linalg.norm(xn) / (2 * h) / (a * (1 - e2) / w ** 3) == pytest.approx(k, abs=1e-10)
+        assert np.linalg.norm(xe) / (2 * h) / (a / w * math.cos(b)) == pytest.approx(k, abs=1e-10)
+        assert -math.atan2(xn[0], xn[1]) == pytest.approx(math.radians(g), abs=1e-9)
+        # And the closed forms of the transverse Mercator (Snyder 1987, eq. 8-11 for k; the series of γ).
+        dl = math.remainder(lon - proj.central_meridian, 2 * math.pi)
+        t2, c = math.tan(b) ** 2, ep2 * math.cos(b) ** 2
+        A = dl * math.cos(b)
+        k_series = proj.scale_factor * (1 + (1 + c) * A ** 2 / 2 + (5 - 4 * t2 + 42 * c + 13 * c ** 2 - 28 * ep2)
+                                        * A ** 4 / 24 + (61 - 148 * t2 + 16 * t2 ** 2) * A ** 6 / 720)
+        g_series = dl * math.sin(b) * (1 + A ** 2 / 3 * (1 + 3 * c + 2 * c ** 2) + A ** 4 / 15 * (2 - t2))
+        assert k == pytest.approx(k_series, abs=1e-9) and math.radians(g) == pytest.approx(g_series, abs=1e-9)
+        cells = rows[p["point"]]
+        assert float(cells[7]) == pytest.approx(k, abs=5e-8) and float(cells[8]) == pytest.approx(g, abs=5e-7)
+        assert len(cells[7].split(".")[1]) == 7
+
+
+def test_on_the_central_meridian_gamma_is_zero_and_k_is_k0(tmp_path):
+    pytest.importorskip("pyproj", reason=NO_PYPROJ)
+    # A (fixed) lies on the central meridian 11.56°.
+    path, net, res, s, text, given = projected_network(tmp_path, meridian=11.56)
+    a = next(p for p in s["points"] if p["point"] == "A")
+    assert a["convergence_deg"] == pytest.approx(0.0, abs=1e-12)
+    # PROJ's factors are numerical derivatives, good to ~5e-11.
+    assert a["scale_factor"] == pytest.approx(0.9996, abs=1e-10)
+    assert geographic_rows(text)["A"][7:] == ["0.9996000", "0.000000"]
+    # Off it, both grow: k with the square of the distance, γ with its sign.
+    e = next(p for p in s["points"] if p["point"] == "E")
+    assert e["scale_factor"] > 0.9996 and e["convergence_deg"] > 0
+
+
+def test_sigma_north_east_rotate_the_grid_covariance_and_divide_by_k(tmp_path):
+    pytest.importorskip("pyproj", reason=NO_PYPROJ)
+    path, net, res, s, text, given = projected_network(tmp_path)
+    cov = res.block_covariances("points")
+    ps = res.problem.parameter_sets["points"]
+    rows = geographic_rows(text)
+    turned = []
+    for p in s["points"]:
+        i = ps.ids.index(p["point"])
+        C, k = cov[i][:2, :2], p["scale_factor"]
+        # Rotation invariance: the trace is the same on any axes.
+        assert p["sigma_north"] ** 2 + p["sigma_east"] ** 2 == pytest.approx(
+            (p["sx"] ** 2 + p["sy"] ** 2) / k ** 2, rel=1e-12, abs=1e-30)
+        if p["point"] in "AB":
+            assert p["sigma_north"] == p["sigma_east"] == 0.0
+            continue
+        # The direction of true north on the grid from the projection itself (∂(x, y)/∂B):
+        # the variance along it, divided by k², is σN²; true east is 90° clockwise from it.
+        b, lon, h = math.radians(p["latitude"]), math.radians(p["longitude"]), 1e-5
+        n = (np.array([float(v) for v in net.projection.to_grid(b + h, lon)])
+             - [float(v) for v in net.projection.to_grid(b - h, lon)])
+        n /= np.linalg.norm(n)
+        e = np.array([n[1], -n[0]])
+        assert p["sigma_north"] == pytest.approx(math.sqrt(n @ C @ n) / k, rel=1e-7)
+        assert p["sigma_east"] == pytest.approx(math.sqrt(e @ C @ e) / k, rel=1e-7)
+        assert p["correlation_north_east"] == pytest.approx((n @ C @ e) / math.sqrt((n @ C @ n) * (e @ C @ e)),
+                                                            abs=1e-6)
+        turned.append(max(abs(p["sigma_north"] - p["sy"]), abs(p["sigma_east"] - p["sx"])))
+        cells = rows[p["point"]]
+        assert float(cells[5]) == pytest.approx(1e3 * p["sigma_north"], abs=0.005)
+        assert float(cells[6]) == pytest.approx(1e3 * p["sigma_east"], abs=0.005)
+    # 1.9° of convergence turns σN, σE away from σy, σx by more than the printed digits somewhere.
+    assert max(turned) > 2e-5
+
+
+def test_true_bearings_do_not_depend_on_the_grid(tmp_path):
+    """The same ground network on two grids (central meridians 9° and 11.6°,
+    γ ≈ 1.9° and ≈ 0°): the grid bearings of the ellipses differ by the
+    change in γ, their true bearings and σN, σE agree."""
+    pytest.importorskip("pyproj", reason=NO_PYPROJ)
+    *_, s9, t9, _ = projected_network(tmp_path, meridian=9.0, name="a.dat")
+    *_, s11, t11, _ = projected_network(tmp_path, meridian=11.6, name="b.dat")
+    for p, q in zip(s9["points"], s11["points"]):
+        assert p["point"] == q["point"]
+        if p["point"] in "AB":
+            assert p["ellipse_bearing_true_deg"] is None or p["ellipse_a"] == 0
+            continue
+        turn = math.remainder(p["ellipse_bearing_deg"] - q["ellipse_bearing_deg"], 180.0)
+        assert turn == pytest.approx(q["convergence_deg"] - p["convergence_deg"], abs=0.02) and abs(turn) > 1.5
+        assert math.remainder(p["ellipse_bearing_true_deg"] - q["ellipse_bearing_true_deg"], 180.0) \
+            == pytest.approx(0.0, abs=0.02)
+        assert p["ellipse_bearing_true_deg"] == pytest.approx((p["ellipse_bearing_deg"] + p["convergence_deg"])
+                                                              % 180.0, abs=1e-12)
+        assert p["sigma_north"] == pytest.approx(q["sigma_north"], rel=2e-3)
+        assert p["sigma_east"] == pytest.approx(q["sigma_east"], rel=2e-3)
+    for r, r2 in zip(s9["relative_ellipses"], s11["relative_ellipses"]):
+        assert math.remainder(r["bearing_true_deg"] - r2["bearing_true_deg"], 180.0) == pytest.approx(0.0, abs=0.02)
+    # The text says the bearings are grid bearings.
+    assert "grid bearing of the major axis, clockwise from grid north" in section(t9, "Mean errors and error ellipses")
+    assert "bearings from grid north" in section(t9, "Relative error ellipses")
+    assert "true bearing = grid bearing + γ" in section(t9, GEO_SECTION)
+
+
+def test_geographic_json_keys_and_a_point_of_the_plane_grid(tmp_path):
+    pytest.importorskip("pyproj", reason=NO_PYPROJ)
+    path, net, res, s, text, given = projected_network(tmp_path, plane_point=True)
+    doc = json.loads(to_json(s))
+    assert doc["projection"] == net.projection.definition and doc["projection"].startswith("+proj=tmerc")
+    assert doc["geographic"]["units"] == {"latitude": "dms", "longitude": "dms"}
+    assert f"grid: transverse Mercator {net.projection.definition}" in text
+    keys = {"latitude", "longitude", "sigma_north", "sigma_east", "scale_factor", "convergence_deg",
+            "shift_north", "shift_east", "ellipse_bearing_true_deg"}
+    for p in doc["points"]:
+        assert keys <= set(p), p["point"]
+        assert all(p[k] is not None for k in keys - {"shift_north", "shift_east", "ellipse_bearing_true_deg"})
+    # F stands in a plane [Coordinates] on the same grid: B, L and σ, but no given B, L to shift from.
+    f = next(p for p in doc["points"] if p["point"] == "F")
+    assert f["shift_north"] is None and f["shift_east"] is None
+    row = geographic_rows(text)["F"]
+    assert row[3:5] == ["-", "-"] and "no given B, L" in section(text, GEO_SECTION)
+    x, y = res.values["points"][res.problem.parameter_sets["points"].ids.index("F"), :2]
+    b, lon = (math.degrees(float(v)) for v in net.projection.to_geographic(x, y))
+    assert f["latitude"] == pytest.approx(b, abs=1e-12) and f["longitude"] == pytest.approx(lon, abs=1e-12)
+    assert all("bearing_true_deg" in r for r in doc["relative_ellipses"])
+
+
+def test_plane_networks_have_no_geographic_section(tmp_path):
+    net, res, s, text = report_of(EXAMPLE)
+    assert net.projection is None
+    assert GEO_SECTION not in text and "grid:" not in text and "grid bearing" not in text
+    assert "bearing of the major axis from north" in text
+    assert s["projection"] is None and s["geographic"] is None
+    assert not any("latitude" in p or "sigma_north" in p for p in s["points"])
+    assert not any("bearing_true_deg" in r for r in s["relative_ellipses"])
+
+
+def test_a_point_proj_cannot_take_back_is_named_not_fatal(tmp_path):
+    pytest.importorskip("pyproj", reason=NO_PYPROJ)
+    path, net, res, s, text, given = projected_network(tmp_path)
+    i = res.problem.parameter_sets["points"].ids.index("E")
+    res.values["points"][i, 0] = 1e9          # far beyond the projection's domain
+    s2 = network_summary(net, res)
+    t2 = network_text_report(s2)
+    e = next(p for p in s2["points"] if p["point"] == "E")
+    assert e["latitude"] is None and e["sigma_north"] is None and e["scale_factor"] is None
+    assert set(geographic_rows(t2)) == set("ABCD")
+    assert "where PROJ cannot invert it: E" in section(t2, GEO_SECTION)
+    # The others keep their values.
+    c, c2 = (next(p for p in x["points"] if p["point"] == "C") for x in (s, s2))
+    assert c2["latitude"] == c["latitude"] and c2["sigma_east"] == c["sigma_east"]

@@ -12,6 +12,9 @@ of GNU Gama's gama-local text output:
    unknowns (scale and additive constant of distances: approximate,
    adjusted, correction, σ, and the t-test of their null values); the
    restrictions, each with its value ``g(x̂)`` at the adjusted coordinates;
+   for a network on a transverse Mercator grid (``[Ellipsoid]`` with
+   ``[Coordinates,B…,L…]``, :attr:`KrummNetwork.projection`) the adjusted
+   geographic coordinates follow the grid ones (see below);
 4. mean errors and error ellipses — point error ``mp = √(σx² + σy²)``,
    ``mxy = mp/√2``, standard ellipse (a, b, bearing) and the confidence
    ellipse at the chosen probability (a', b' = k a, k b, with k stated); in
@@ -29,6 +32,22 @@ confidence factor is ``k = √(d F(d, r, p))`` (GNU Gama's with m0 a
 posteriori); with zero redundancy they equal the a priori ones and
 ``k = √χ²_d(p)``. Lengths of coordinates in metres, their σ, corrections and
 ellipses in millimetres, bearings in degrees from north (x east, y north).
+
+A network given in latitude and longitude is adjusted on its grid (x east, y
+north; the observations are taken as grid observations) and gets its results
+back on the ellipsoid: B, L of every adjusted grid position by the inverse
+projection (PROJ, through :meth:`KrummProjection.to_geographic`), printed in
+the unit of the file's ``[Coordinates,B…,L…]`` header with as many decimals
+as make one unit of the last digit at most :data:`GEOGRAPHIC_RESOLUTION`
+(0.5 mm) on the ground — dms to 0.00001″, deg and gon to 1e-9; the shift from
+the given B, L on the ground (north ΔB·M, east ΔL·N·cos B); and σ in true
+north and east. The grid is conformal, so at a point it scales lengths by
+the point scale factor k in every direction, and its north is turned from
+true north by the meridian convergence γ (the true bearing of grid north,
+clockwise; :func:`grid_factors`, from PROJ's ``get_factors``): the 2×2 grid
+covariance is rotated by γ onto true north (grid bearing −γ) and east and
+divided by k². Ellipse bearings stay grid bearings; the JSON adds true
+bearings, grid bearing + γ.
 
 The scale ``m`` and additive constant ``c`` of distances enter as
 ``m·ℓ + c·sign(ℓ) = f(x)`` (ℓ the reading, f(x) the geometry; see
@@ -66,7 +85,7 @@ from ..statistics._reliability import reliability
 from .krumm import ANGLE_UNITS, CALIBRATED_KINDS, GROUP_NAMES, LENGTH_UNITS, KrummNetwork
 from .report import verdict_lines
 
-__all__ = ["error_ellipses", "network_summary", "network_text_report", "network_weak_geometry",
+__all__ = ["error_ellipses", "grid_factors", "network_summary", "network_text_report", "network_weak_geometry",
            "observation_units"]
 
 #: Default confidence probability of the ellipses (GNU Gama's ``conf-pr``).
@@ -104,16 +123,10 @@ def _units_of_header(name: str, units: list[str]) -> tuple[str, str]:
     return unit, units[1] if len(units) > 1 else unit
 
 
-def observation_units(net: KrummNetwork) -> dict[int, tuple[str, str]]:
-    """Unit of the value and of the σ of every observation line, as the
-    file's section headers declare them (``[Winkel,dms,s]`` → ``("dms",
-    "s")``; the reader's defaults otherwise: gon, m), by line number.
-
-    The observations themselves are held in SI units; the headers are read
-    again from ``net.path`` (an observation that carries ``unit`` and
-    ``sigma_unit`` attributes is taken at its word). Lines whose file cannot be
-    read get the defaults of their kind.
-    """
+def _section_headers(net: KrummNetwork) -> list[tuple[int, str, list[str]]]:
+    """``(line, name, units)`` of every section header of ``net.path``
+    (``[Winkel,dms,s]`` → ``(7, "Winkel", ["dms", "s"])``); empty where the
+    file cannot be read: the reader keeps the SI values, not the units."""
     headers: list[tuple[int, str, list[str]]] = []
     try:
         from .files import read_input, split_lines
@@ -125,7 +138,21 @@ def observation_units(net: KrummNetwork) -> dict[int, tuple[str, str]]:
                 parts = [p.strip() for p in line[1:-1].split(",")]
                 headers.append((lineno, parts[0], parts[1:]))
     except (SapgoError, OSError, UnicodeDecodeError):
-        headers = []
+        return []
+    return headers
+
+
+def observation_units(net: KrummNetwork) -> dict[int, tuple[str, str]]:
+    """Unit of the value and of the σ of every observation line, as the
+    file's section headers declare them (``[Winkel,dms,s]`` → ``("dms",
+    "s")``; the reader's defaults otherwise: gon, m), by line number.
+
+    The observations themselves are held in SI units; the headers are read
+    again from ``net.path`` (an observation that carries ``unit`` and
+    ``sigma_unit`` attributes is taken at its word). Lines whose file cannot be
+    read get the defaults of their kind.
+    """
+    headers = _section_headers(net)
     starts = [h[0] for h in headers]
     out = {}
     for o in net.observations:
@@ -437,6 +464,164 @@ def _restrictions(net: KrummNetwork, res: LeastSquaresResult) -> list[dict[str, 
     return out
 
 
+# -- ellipsoidal coordinates of a network on a transverse Mercator grid ------------------
+
+#: Units of ``[Coordinates,B…,L…]`` (dms prints its seconds' decimals).
+_GEOGRAPHIC_UNITS = ("dms", "deg", "gon", "rad")
+#: Ground length [m] one unit of the last printed digit of B and L may stand for at most:
+#: half a millimetre, so that B, L carry the grid's mm (dms: 0.00001″, deg and gon: 1e-9).
+GEOGRAPHIC_RESOLUTION = 0.5e-3
+_NORTH_EAST = ("true north and east: the grid covariance of x, y rotated by γ (north = grid bearing −γ, "
+               "east = 90° − γ) and divided by k")
+_CONVERGENCE = ("γ: meridian convergence, the true bearing of grid north, clockwise (positive east of the "
+                "central meridian in the northern hemisphere); true bearing = grid bearing + γ")
+
+
+def _geographic_units(net: KrummNetwork) -> dict[str, str]:
+    """Unit of B and of L in the file's ``[Coordinates,B…,L…]`` header
+    (``Bdms`` → ``"dms"``); dms where the file cannot be read again (the
+    reader keeps radians, not the unit)."""
+    out = {"B": "dms", "L": "dms"}
+    for _, name, units in _section_headers(net):
+        cols = {u[:1]: u[1:] for u in units}
+        if name == "Coordinates" and set(cols) == {"B", "L"}:
+            out.update({c: u for c, u in cols.items() if u in _GEOGRAPHIC_UNITS})
+            break
+    return out
+
+
+def _geographic_decimals(unit: str, a: float) -> int:
+    """Decimals of an angle in ``unit`` (dms: of its seconds) whose last digit
+    is at most :data:`GEOGRAPHIC_RESOLUTION` on an ellipsoid of semi-major axis ``a``."""
+    per_digit = ANGLE_UNITS["s" if unit == "dms" else unit]
+    return max(0, math.ceil(-math.log10(GEOGRAPHIC_RESOLUTION / (a * per_digit))))
+
+
+def _angle_text(value_rad: float, unit: str, decimals: int) -> str:
+    if unit == "dms":
+        return _dms(math.degrees(value_rad), decimals)
+    return f"{value_rad / ANGLE_UNITS[unit]:.{decimals}f}"
+
+
+def grid_factors(projection: Any, latitude: np.ndarray | float,
+                 longitude: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """Point scale factor k and meridian convergence γ [rad] of the grid of
+    ``projection`` (a :class:`~sapgo.io.krumm.KrummProjection`) at B, L [rad],
+    from PROJ (:meth:`pyproj.Proj.get_factors`).
+
+    k is the ratio of a grid length to its ground length (on the ellipsoid)
+    at the point; the transverse Mercator is conformal, so k is the same in
+    every direction (the geometric mean of PROJ's meridional and parallel
+    scales, which agree to ~1e-11). γ is the true bearing of grid north,
+    clockwise: positive east of the central meridian in the northern
+    hemisphere, so that true bearing = grid bearing + γ.
+
+    Raises
+    ------
+    ImportError
+        Without pyproj.
+    pyproj.exceptions.ProjError
+        Where PROJ cannot compute them.
+    """
+    import pyproj  # optional (sapgo[crs]); a network has a projection only where it is installed
+
+    f = pyproj.Proj(projection.definition).get_factors(np.degrees(np.asarray(longitude, dtype=float)),
+                                                       np.degrees(np.asarray(latitude, dtype=float)),
+                                                       errcheck=True)
+    k = np.sqrt(np.asarray(f.meridional_scale, dtype=float) * np.asarray(f.parallel_scale, dtype=float))
+    return k, np.radians(np.asarray(f.meridian_convergence, dtype=float))
+
+
+def _north_east_covariance(c_xy: np.ndarray, k: float, gamma: float) -> np.ndarray:
+    """The 2×2 grid covariance of x (east), y (north) as the covariance of
+    the ground position in true north, east (that order): grid north is
+    γ east of true north, so true north points to grid bearing −γ, true east
+    to 90° − γ; and a conformal grid scales lengths by k in every direction."""
+    s, c = math.sin(gamma), math.cos(gamma)
+    R = np.array([[-s, c], [c, s]])            # rows: true north, true east in grid (x, y)
+    return R @ c_xy @ R.T / (k * k)
+
+
+def _geographic(net: KrummNetwork, res: LeastSquaresResult, cov: np.ndarray,
+                points: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """B, L of each adjusted grid position, its shift from the given B, L,
+    σ in true north and east, k and γ, added to the entries of ``points``;
+    what the section states, or None for a plane network."""
+    proj = net.projection
+    comps = res.problem.parameter_sets["points"].components
+    if proj is None or "x" not in comps or "y" not in comps:
+        return None
+    from pyproj.exceptions import ProjError
+
+    ps = res.problem.parameter_sets["points"]
+    ix, iy = comps.index("x"), comps.index("y")
+    xy = res.values["points"][:, [ix, iy]]
+    approx = net.coordinates[:, :2]
+    # A point of heights only has no grid position: fixed x, y without values.
+    ok = np.all(np.isfinite(xy), axis=1) & ~np.any(ps.fixed[:, [ix, iy]] & np.isnan(approx), axis=1)
+    n = len(ps.ids)
+    lat, lon, k, gamma = (np.full(n, math.nan) for _ in range(4))
+    idx = np.flatnonzero(ok)
+    try:
+        if idx.size:
+            lat[idx], lon[idx] = proj.to_geographic(xy[idx, 0], xy[idx, 1])
+            k[idx], gamma[idx] = grid_factors(proj, lat[idx], lon[idx])
+    except ProjError:
+        # Point by point, so that one PROJ cannot take back costs only its own row.
+        for i in idx:
+            try:
+                b, l_ = proj.to_geographic(xy[i, 0], xy[i, 1])
+                lat[i], lon[i] = float(b), float(l_)
+                kk, gg = grid_factors(proj, lat[i], lon[i])
+                k[i], gamma[i] = float(kk), float(gg)
+            except ProjError:
+                lat[i] = lon[i] = k[i] = gamma[i] = math.nan
+    ok &= np.isfinite(lat) & np.isfinite(lon) & np.isfinite(k) & np.isfinite(gamma)
+    units = _geographic_units(net)
+    a, e2 = proj.a, proj.e2
+    for i, entry in enumerate(points):
+        keys = ("latitude", "longitude", "latitude_text", "longitude_text", "shift_north", "shift_east",
+                "sigma_north", "sigma_east", "correlation_north_east", "scale_factor", "convergence_deg",
+                "ellipse_bearing_true_deg")
+        if not ok[i]:
+            entry.update(dict.fromkeys(keys))
+            continue
+        g = net.geographic.get(entry["point"])
+        # L as the file writes it: 291°10' stays 291°10', not −68°50' (PROJ's).
+        ref = g.longitude if g is not None else proj.central_meridian
+        written = lon[i] + 2.0 * math.pi * round((ref - lon[i]) / (2.0 * math.pi))
+        shift_n = shift_e = None
+        if g is not None:
+            bm = 0.5 * (lat[i] + g.latitude)
+            w2 = 1.0 - e2 * math.sin(bm) ** 2
+            shift_n = (lat[i] - g.latitude) * a * (1.0 - e2) / w2 ** 1.5
+            shift_e = math.remainder(lon[i] - g.longitude, 2.0 * math.pi) * a / math.sqrt(w2) * math.cos(bm)
+        c_ne = _north_east_covariance(cov[i][np.ix_([ix, iy], [ix, iy])], k[i], gamma[i])
+        sn, se = (math.sqrt(max(float(c_ne[j, j]), 0.0)) for j in (0, 1))
+        entry.update({
+            "latitude": math.degrees(lat[i]), "longitude": math.degrees(lon[i]),
+            "latitude_text": _angle_text(lat[i], units["B"], _geographic_decimals(units["B"], a)),
+            "longitude_text": _angle_text(written, units["L"], _geographic_decimals(units["L"], a)),
+            "shift_north": shift_n, "shift_east": shift_e, "sigma_north": sn, "sigma_east": se,
+            "correlation_north_east": float(c_ne[0, 1] / (sn * se)) if sn > 0 and se > 0 else None,
+            "scale_factor": float(k[i]), "convergence_deg": math.degrees(gamma[i]),
+            "ellipse_bearing_true_deg": ((entry["ellipse_bearing_deg"] + math.degrees(gamma[i])) % 180.0
+                                         if "ellipse_bearing_deg" in entry else None)})
+    return {"definition": proj.definition, "units": {"latitude": units["B"], "longitude": units["L"]},
+            "decimals": {"latitude": _geographic_decimals(units["B"], a),
+                         "longitude": _geographic_decimals(units["L"], a)},
+            "resolution": GEOGRAPHIC_RESOLUTION,
+            "latitude_longitude": "inverse transverse Mercator of the adjusted grid x, y (PROJ)",
+            "longitude_range": "JSON longitude in (−180°, 180°]; the text writes L as the file does",
+            "shift": "adjusted − given B, L on the ground [m]: north ΔB·M, east ΔL·N·cos B (M, N the radii of "
+                     "curvature of the ellipsoid at the mean latitude)",
+            "sigma": _NORTH_EAST, "scale_factor": "k = grid length / ground length at the point (PROJ)",
+            "convergence": _CONVERGENCE,
+            "ellipse_bearing": "ellipse_bearing_deg: grid bearing from grid north; ellipse_bearing_true_deg "
+                               "= grid bearing + γ (mod 180°), from true north; relative ellipses: bearing_true_deg "
+                               "with the mean γ of their two points"}
+
+
 def _largest_shift(rel) -> dict[str, Any]:
     """The external reliability the summary states: the largest point shift
     an undetected MDB causes [m] and the point, for the JSON."""
@@ -510,6 +695,19 @@ def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[s
         ``"general"`` the counts ``n_conditions``, ``datum_constraints`` and
         ``unknowns_by_set`` with ``redundancy_check`` (n − u + conditions +
         datum constraints, which equals the engine's redundancy).
+        ``"projection"``: the PROJ definition of the grid (None for a plane
+        network) and ``"geographic"``: what the geographic section states
+        (units and decimals of B, L, conventions; None without a grid
+        position). Then each point carries ``latitude``, ``longitude``
+        (degrees, decimal; longitude in (−180°, 180°], the text writing L as
+        the file does), ``latitude_text``, ``longitude_text`` (as printed),
+        ``shift_north``, ``shift_east`` (adjusted − given on the ground [m];
+        None for a point without given B, L), ``sigma_north``,
+        ``sigma_east`` [m] and ``correlation_north_east``, ``scale_factor``
+        (k), ``convergence_deg`` (γ) and ``ellipse_bearing_true_deg``
+        (grid bearing + γ, mod 180°); each relative ellipse
+        ``bearing_true_deg`` (with the mean γ of its two points). A point
+        PROJ cannot take back, or one of heights only, has these None.
     """
     if not 0.0 < significance < 1.0:
         raise ValueError(f"significance must lie in (0, 1), got {significance!r}")
@@ -546,6 +744,7 @@ def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[s
                           "ellipsoid_major_bearing_deg": float(np.degrees(ellz.bearing[i, 0])),
                           "ellipsoid_major_elevation_deg": float(np.degrees(ellz.elevation[i, 0]))})
         points.append(entry)
+    geographic = _geographic(net, res, cov, points)
 
     rel_rows = []
     if horiz and relative:
@@ -557,6 +756,14 @@ def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[s
                 rel_rows.append({"from": ps.ids[i], "to": ps.ids[j], "a": float(rl.a[t]), "b": float(rl.b[t]),
                                  "bearing_deg": float(np.degrees(rl.bearing[t])),
                                  "a_conf": float(rl.a_conf[t]), "b_conf": float(rl.b_conf[t])})
+
+    if geographic is not None:
+        gamma = {p["point"]: p["convergence_deg"] for p in points}
+        for r in rel_rows:
+            g1, g2 = gamma.get(r["from"]), gamma.get(r["to"])
+            # γ changes by hundredths of a degree across a network: its mean at the two ends.
+            r["bearing_true_deg"] = (None if g1 is None or g2 is None
+                                     else (r["bearing_deg"] + 0.5 * (g1 + g2)) % 180.0)
 
     orientations = []
     if "orientations" in problem.parameter_sets:
@@ -628,6 +835,7 @@ def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[s
                            "k3": confidence_factor(3, probability, dof) if ellz is not None else None,
                            "formula": ("k = √(d·F(d, r, p)), r = redundancy" if basis == "a posteriori"
                                        else "k = √χ²_d(p)")},
+            "projection": None if net.projection is None else net.projection.definition, "geographic": geographic,
             "points": points, "orientations": orientations, "extra_unknowns": extra,
             "extra_unknowns_alpha": significance, "restrictions": restrictions, "relative_ellipses": rel_rows,
             "observations": rows, "outliers": ot.as_dict(), "outlier_summary": ot.summary(),
@@ -658,7 +866,11 @@ def network_text_report(summary: dict[str, Any]) -> str:
     if summary["project"]:
         w(summary["project"].strip() + "\n")
     w(f"file: {summary['file']}; {summary['dimension']}-D; datum: {summary['datum']}; "
-      "standard errors a posteriori (scaled by the computed σ0)\n\n")
+      "standard errors a posteriori (scaled by the computed σ0)\n")
+    if summary.get("projection"):
+        w(f"grid: transverse Mercator {summary['projection']}; x, y and the observations on the grid "
+          "(unreduced)\n")
+    w("\n")
     w(verdict_lines(summary))
     unit = f" {summary['sigma0_unit']}" if summary["sigma0_unit"] else ""
     w(f"\n  σ0 a priori {summary['sigma0_apriori']:.6g}{unit}, computed {summary['sigma0_computed']:.6g}{unit}; "
@@ -670,6 +882,8 @@ def network_text_report(summary: dict[str, Any]) -> str:
     if gen is not None:
         _general(w, summary, gen, unit)
     _coordinates(w, summary)
+    if summary.get("geographic"):
+        _geographic_section(w, summary)
     if summary.get("orientations"):
         _orientations(w, summary)
     if summary.get("extra_unknowns"):
@@ -751,6 +965,46 @@ def _coordinates(w, summary: dict[str, Any]) -> None:
             cells += f"{p[c]:15.4f}{ctext}{stext}"
         w(f"  {p['point']:>8}{cells}\n")
     w("\n  x east, y north, z/H up [m]; correction = adjusted − approximate [mm]\n")
+
+
+def _geographic_section(w, summary: dict[str, Any]) -> None:
+    geo = summary["geographic"]
+    pts = [p for p in summary["points"] if p.get("latitude") is not None]
+    ub, ul = geo["units"]["latitude"], geo["units"]["longitude"]
+    _section(w, "Adjusted geographic coordinates")
+    res_text = "; ".join(f"{c} to {'0.' + '0' * (d - 1) + '1' if d else '1'}{'″' if u == 'dms' else ' ' + u}"
+                         for c, u, d in (("B", ub, geo["decimals"]["latitude"]),
+                                         ("L", ul, geo["decimals"]["longitude"])))
+    w("  B, L: the adjusted grid x, y taken back to the ellipsoid by the inverse transverse Mercator of the grid "
+      f"(PROJ),\n  in the unit of the file ({res_text}: ≤ {1e3 * geo['resolution']:g} mm on the ground);\n"
+      "  shift N, E: adjusted − given B, L on the ground [m], north ΔB·M and east ΔL·N·cos B (M, N the radii of "
+      "curvature);\n"
+      "  σN, σE [mm]: the grid covariance of x, y rotated by γ onto true north and east (north = grid bearing "
+      "−γ) and divided\n  by k: the grid is conformal, it scales every direction at a point by k;\n"
+      "  k: point scale factor, grid length = k · ground length; γ [°]: meridian convergence, the true bearing of "
+      "grid north,\n  clockwise (positive east of the central meridian in the northern hemisphere): "
+      "true bearing = grid bearing + γ\n\n")
+    bw = max([len(f"B [{ub}]")] + [len(p["latitude_text"]) for p in pts]) + 2
+    lw = max([len(f"L [{ul}]")] + [len(p["longitude_text"]) for p in pts]) + 2
+    w(f"  {'point':>8}{'B [' + ub + ']':>{bw}}{'L [' + ul + ']':>{lw}}{'shift N [m]':>13}{'shift E [m]':>13}"
+      f"{'σN [mm]':>10}{'σE [mm]':>10}{'k':>12}{'γ [°]':>12}\n")
+    for p in pts:
+        shift = "".join(f"{round(v, 4) + 0.0:13.4f}" if v is not None else f"{'-':>13}"
+                        for v in (p["shift_north"], p["shift_east"]))
+        if {"x", "y"} <= set(p["fixed"]):
+            sig = f"{'fixed':>10}{'fixed':>10}"
+        else:
+            sig = f"{1e3 * p['sigma_north']:10.2f}{1e3 * p['sigma_east']:10.2f}"
+        # + 0.0: γ = −0.0 on the central meridian prints as 0.
+        w(f"  {p['point']:>8}{p['latitude_text']:>{bw}}{p['longitude_text']:>{lw}}{shift}{sig}"
+          f"{p['scale_factor']:12.7f}{round(p['convergence_deg'], 6) + 0.0:12.6f}\n")
+    if not pts:
+        w("  (no point with a grid position)\n")
+    if any(p["shift_north"] is None for p in pts):
+        w("\n  shift -: no given B, L (a point of the plane [Coordinates] on the same grid)\n")
+    missing = [p["point"] for p in summary["points"] if p.get("latitude") is None]
+    if missing:
+        w(f"\n  without a grid position (heights only) or where PROJ cannot invert it: {', '.join(missing)}\n")
 
 
 _SET_NAMES = {"points": "coordinates", "orientations": "orientations", "calibration": "scale/constant"}
@@ -854,8 +1108,11 @@ def _ellipses(w, summary: dict[str, Any]) -> None:
     if pts:
         worst = max(pts, key=lambda p: math.hypot(p["sx"], p["sy"]))
         mean = sum(math.hypot(p["sx"], p["sy"]) for p in pts) / len(pts)
+        brg = ("grid bearing of the major axis, clockwise from grid north [°] (true bearing = grid bearing + γ "
+               "of Adjusted geographic coordinates)" if summary.get("projection")
+               else "bearing of the major axis from north [°]")
         w(f"\n  largest mp {1e3 * math.hypot(worst['sx'], worst['sy']):.2f} mm at {worst['point']}; "
-          f"mean mp {1e3 * mean:.2f} mm; bearing of the major axis from north [°]\n")
+          f"mean mp {1e3 * mean:.2f} mm; {brg}\n")
     if pts and "ellipsoid_axes" in pts[0]:
         k3 = conf.get("k3") if conf else None
         w(f"\n  error ellipsoids: semi-axes 1σ [mm], largest first; its bearing and elevation [°]"
@@ -872,7 +1129,8 @@ def _relative(w, summary: dict[str, Any]) -> None:
     _section(w, "Relative error ellipses")
     at = f", a′, b′ at {100 * conf['probability']:g} % (k = {conf['k']:.3f})" if conf else ""
     w("  of the coordinate difference of every pair of points joined by an observation (their cross\n"
-      f"  covariance included); a, b 1σ [mm]{at}\n\n")
+      f"  covariance included); a, b 1σ [mm]{at}"
+      + ("; bearings from grid north" if summary.get("projection") else "") + "\n\n")
     w(f"  {'from':>8}{'to':>9}{'a [mm]':>9}{'b [mm]':>9}{'bearing':>9}{'a′ [mm]':>9}{'b′ [mm]':>9}\n")
     for r in summary["relative_ellipses"]:
         w(f"  {r['from']:>8}{r['to']:>9}{1e3 * r['a']:9.2f}{1e3 * r['b']:9.2f}{r['bearing_deg']:8.1f}°"
