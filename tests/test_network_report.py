@@ -755,3 +755,32 @@ def test_a_point_proj_cannot_take_back_is_named_not_fatal(tmp_path):
     # The others keep their values.
     c, c2 = (next(p for p in x["points"] if p["point"] == "C") for x in (s, s2))
     assert c2["latitude"] == c["latitude"] and c2["sigma_east"] == c["sigma_east"]
+
+
+def test_geocentric_baseline_networks_are_not_labelled_east_north(tmp_path):
+    """GNSS baselines in Earth-centred X, Y, Z: the report must not call them
+    east/north nor the ellipse directions bearings; a local network keeps its label."""
+    from sapgo.io.krumm import krumm_problem, read_krumm
+    from sapgo.io.network_report import coordinate_frame, network_summary, network_text_report
+    from sapgo.lsq import solve
+    base = np.array([4_000_000.0, 1_000_000.0, 4_800_000.0])
+    offs = {"A": (0, 0, 0), "B": (3000, 1000, -2000), "C": (-1500, 4000, 500), "D": (2500, -3000, 1500)}
+    pts = {k: base + np.array(v, float) for k, v in offs.items()}
+    r = np.random.default_rng(4)
+    lines = []
+    for a, b in [("A", "B"), ("A", "C"), ("B", "C"), ("B", "D"), ("C", "D"), ("A", "D")]:
+        d = pts[b] - pts[a] + r.normal(0, 0.003, 3)
+        lines.append(f"{a} {b} {d[0]:.4f} {d[1]:.4f} {d[2]:.4f} 0.003 0.003 0.003")
+    coords = "\n".join(f"{k} {v[0]:.4f} {v[1]:.4f} {v[2]:.4f}" for k, v in pts.items())
+    f = tmp_path / "gnss.dat"
+    f.write_text(f"[Coordinates]\n{coords}\n[Datum]\nfix A\n[3DBaseline]\n" + "\n".join(lines) + "\n")
+    net = read_krumm(f)
+    assert coordinate_frame(net) == "geocentric"
+    summary = network_summary(net, solve(krumm_problem(net)))
+    text = network_text_report(summary)
+    assert summary["frame"] == "geocentric" and "geocentric X, Y, Z" in text and "x east, y north" not in text
+    local = tmp_path / "local.dat"
+    local.write_text(f.read_text().replace("[Coordinates]\n", "[Coordinates]\n").replace(
+        coords, "\n".join(f"{k} {v[0] - base[0]:.4f} {v[1] - base[1]:.4f} {v[2] - base[2]:.4f}"
+                           for k, v in pts.items())))
+    assert coordinate_frame(read_krumm(local)) == "local"

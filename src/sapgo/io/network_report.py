@@ -650,6 +650,22 @@ def _reliability_sentence(rel) -> str:
     return text
 
 
+#: Points whose distance from the origin lies in this band [m] are taken as geocentric
+#: (Earth-centred) coordinates: a local grid never puts every point 6 350 ± 50 km from its origin.
+GEOCENTRIC_BAND = (6.30e6, 6.40e6)
+
+
+def coordinate_frame(net: KrummNetwork) -> str:
+    """``"geocentric"`` when every point of a 3-D network lies at the Earth's
+    radius from the origin (GNSS baselines in X, Y, Z), else ``"local"`` (x
+    east, y north, z up)."""
+    xyz = np.asarray(net.coordinates, dtype=float)
+    if net.dimension != 3 or not len(xyz) or not np.all(np.isfinite(xyz)):
+        return "local"
+    r = np.linalg.norm(xyz, axis=1)
+    return "geocentric" if np.all((r > GEOCENTRIC_BAND[0]) & (r < GEOCENTRIC_BAND[1])) else "local"
+
+
 def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[str] | None = None, *,
                     probability: float = CONFIDENCE, alpha: float = 0.001, power: float = 0.80,
                     outlier_scale: str = "a priori", snooping: Any = None,
@@ -836,6 +852,7 @@ def network_summary(net: KrummNetwork, res: LeastSquaresResult, geometry: list[s
                            "formula": ("k = √(d·F(d, r, p)), r = redundancy" if basis == "a posteriori"
                                        else "k = √χ²_d(p)")},
             "projection": None if net.projection is None else net.projection.definition, "geographic": geographic,
+            "frame": coordinate_frame(net),
             "points": points, "orientations": orientations, "extra_unknowns": extra,
             "extra_unknowns_alpha": significance, "restrictions": restrictions, "relative_ellipses": rel_rows,
             "observations": rows, "outliers": ot.as_dict(), "outlier_summary": ot.summary(),
@@ -964,7 +981,10 @@ def _coordinates(w, summary: dict[str, Any]) -> None:
             stext = f"{'fixed':>11}" if c in p["fixed"] else f"{1e3 * p['s' + c]:11.2f}"
             cells += f"{p[c]:15.4f}{ctext}{stext}"
         w(f"  {p['point']:>8}{cells}\n")
-    w("\n  x east, y north, z/H up [m]; correction = adjusted − approximate [mm]\n")
+    frame = ("geocentric X, Y, Z [m] (the points lie at the Earth's radius; error ellipses below are in the "
+             "X–Y plane, their bearings from +Y, not from north)" if summary.get("frame") == "geocentric"
+             else "x east, y north, z/H up [m]")
+    w(f"\n  {frame}; correction = adjusted − approximate [mm]\n")
 
 
 def _geographic_section(w, summary: dict[str, Any]) -> None:
@@ -1110,6 +1130,8 @@ def _ellipses(w, summary: dict[str, Any]) -> None:
         mean = sum(math.hypot(p["sx"], p["sy"]) for p in pts) / len(pts)
         brg = ("grid bearing of the major axis, clockwise from grid north [°] (true bearing = grid bearing + γ "
                "of Adjusted geographic coordinates)" if summary.get("projection")
+               else "direction of the major axis in the X–Y plane, clockwise from +Y [°] (geocentric: not a "
+               "bearing)" if summary.get("frame") == "geocentric"
                else "bearing of the major axis from north [°]")
         w(f"\n  largest mp {1e3 * math.hypot(worst['sx'], worst['sy']):.2f} mm at {worst['point']}; "
           f"mean mp {1e3 * mean:.2f} mm; {brg}\n")
