@@ -929,3 +929,110 @@ def test_unknown_encoding_in_the_declaration_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "encoding" in err and "net.xml:1" in err
     assert not (tmp_path / "o").exists()
+
+
+# -- approximate coordinates computed on reading (gama-local test files give none) ------
+
+def _gon(rad: float) -> float:
+    return math.degrees(rad) / 0.9 % 400.0
+
+
+def _approx_network(body: str, axes: str = "ne") -> bytes:
+    return (f'<?xml version="1.0"?>\n<gama-local xmlns="{NS}">\n<network axes-xy="{axes}">\n'
+            f'<parameters sigma-apr="1"/>\n<points-observations distance-stdev="1" direction-stdev="1" '
+            f'angle-stdev="1" azimuth-stdev="1">\n{body}\n</points-observations>\n</network>\n</gama-local>\n'
+            ).encode()
+
+
+# True positions (x north, y east, z), for exact observations in axes-xy="ne".
+_TRUE = {"A": (0.0, 0.0, 100.0), "B": (0.0, 500.0, 120.0), "P": (300.0, 200.0, 110.0), "Q": (-200.0, 350.0, 90.0)}
+
+
+def _bearing(a: str, b: str) -> float:
+    (xa, ya, _), (xb, yb, _) = _TRUE[a], _TRUE[b]
+    return math.atan2(yb - ya, xb - xa)
+
+
+def _dist(a: str, b: str) -> float:
+    (xa, ya, _), (xb, yb, _) = _TRUE[a], _TRUE[b]
+    return math.hypot(xb - xa, yb - ya)
+
+
+def _points(adjusted: str, with_approx: bool, cls: str = "xy") -> str:
+    out = []
+    for k, (x, y, z) in _TRUE.items():
+        if k in adjusted:
+            coords = (f'x="{x}" y="{y}" ' if "xy" in cls else "") + (f'z="{z}" ' if "z" in cls else "")
+            out.append(f'<point id="{k}" {coords if with_approx else ""}adj="{cls}"/>')
+        else:
+            out.append(f'<point id="{k}" x="{x}" y="{y}" z="{z}" fix="{cls}"/>')
+    return "\n".join(out)
+
+
+def _adjusted(data: bytes) -> tuple[KrummNetwork, np.ndarray]:
+    net = parse_gama_xml(data, "approx.xml")
+    res = solve(krumm_problem(net))
+    assert res.converged
+    return net, res.values["points"]
+
+
+@pytest.mark.parametrize("case", ["polar", "intersection", "azimuth polar", "angle polar"])
+def test_approximate_plane_coordinates(case: str) -> None:
+    # gama-local computes approximate coordinates; the test files (the
+    # Charamza variants, triangle-1, ...) give none for the adjusted points.
+    o = 0.3   # orientation of A's set [rad]
+    obs = {
+        "polar": (f'<obs from="A"><direction to="B" val="{_gon(_bearing("A", "B") - o)}"/>'
+                  f'<direction to="P" val="{_gon(_bearing("A", "P") - o)}"/>'
+                  f'<distance to="P" val="{_dist("A", "P")}"/></obs>\n'
+                  f'<obs from="P"><distance to="B" val="{_dist("P", "B")}"/>'
+                  f'<direction to="A" val="0"/><direction to="B" val="{_gon(_bearing("P", "B") - _bearing("P", "A"))}"/>'
+                  '</obs>'),
+        "intersection": (f'<obs from="A"><direction to="B" val="0"/>'
+                         f'<direction to="P" val="{_gon(_bearing("A", "P") - _bearing("A", "B"))}"/></obs>\n'
+                         f'<obs from="B"><direction to="A" val="0"/>'
+                         f'<direction to="P" val="{_gon(_bearing("B", "P") - _bearing("B", "A"))}"/></obs>'),
+        "azimuth polar": (f'<obs from="B"><azimuth to="P" val="{_gon(_bearing("B", "P"))}"/></obs>\n'
+                          f'<obs from="P"><distance to="B" val="{_dist("P", "B")}"/>'
+                          f'<distance to="A" val="{_dist("P", "A")}"/></obs>'),
+        "angle polar": (f'<obs from="A"><angle bs="B" fs="P" val="{_gon(_bearing("A", "P") - _bearing("A", "B"))}"/>'
+                        f'<distance to="P" val="{_dist("A", "P")}"/></obs>\n'
+                        f'<obs from="B"><distance to="P" val="{_dist("B", "P")}"/></obs>'),
+    }[case]
+    for axes in ("ne", "sw"):
+        # the same network in other axes: x, y negated ("sw" = x south, y west)
+        sgn = 1.0 if axes == "ne" else -1.0
+        with_pts, bare_pts = ("\n".join(t for t in _points("P", given).splitlines() if 'id="Q"' not in t)
+                              for given in (True, False))
+        if sgn < 0:
+            def neg(t: str) -> str:
+                return re.sub(r'([xy])="(-?[\d.]+)"', lambda m: f'{m[1]}="{-float(m[2])}"', t)
+            with_pts, bare_pts = neg(with_pts), neg(bare_pts)
+        net, bare = _adjusted(_approx_network(bare_pts + "\n" + obs, axes))
+        assert np.isfinite(net.coordinates[net.ids.index("P"), :2]).all()
+        _, given = _adjusted(_approx_network(with_pts + "\n" + obs, axes))
+        np.testing.assert_allclose(bare, given, atol=1e-6)
+        i = net.ids.index("P")
+        np.testing.assert_allclose(bare[i], [200.0, 300.0], atol=1e-6)   # east, north: the same network
+
+
+def test_approximate_heights_and_vectors() -> None:
+    # heights along height differences (both ways), positions along vectors
+    dh = ('<height-differences>\n<dh from="A" to="P" val="10" stdev="1"/>\n<dh from="Q" to="P" val="20" stdev="1"/>\n'
+          '<dh from="B" to="Q" val="-30" stdev="1"/>\n</height-differences>')
+    net, bare = _adjusted(_approx_network(_points("PQ", False, "z") + "\n" + dh))
+    np.testing.assert_allclose(net.coordinates[[net.ids.index("P"), net.ids.index("Q")], 2], [110.0, 90.0])
+    np.testing.assert_allclose(bare[[net.ids.index("P"), net.ids.index("Q")], 0], [110.0, 90.0], atol=1e-9)
+    vec = ('<vectors>\n<vec from="A" to="P" dx="300" dy="200" dz="10"/>\n<vec from="Q" to="P" dx="500" dy="-150" '
+           'dz="20"/>\n<cov-mat dim="6" band="0">1 1 1 1 1 1</cov-mat>\n</vectors>')
+    net, bare = _adjusted(_approx_network(_points("PQ", False, "xyz") + "\n" + vec))
+    i, j = net.ids.index("P"), net.ids.index("Q")
+    np.testing.assert_allclose(net.coordinates[[i, j]], [[200.0, 300.0, 110.0], [350.0, -200.0, 90.0]])
+    np.testing.assert_allclose(bare[[i, j]], [[200.0, 300.0, 110.0], [350.0, -200.0, 90.0]], atol=1e-9)
+
+
+def test_approximate_unreachable_point_still_refused() -> None:
+    # a distance alone gives no position: refused, saying what sapgo computes
+    body = _points("P", False) + f'\n<obs from="A"><distance to="P" val="{_dist("A", "P")}"/></obs>'
+    with pytest.raises(InputError, match="no approximate x, y .*polar points and intersections"):
+        parse_gama_xml(_approx_network(body), "approx.xml")

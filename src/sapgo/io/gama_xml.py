@@ -141,7 +141,10 @@ On reading: anything outside the schema (an unknown element or attribute,
 misplaced text, a second ``<network>``), a malformed number or a NaN or
 infinite one, a point referred to but never defined, an observed component
 that has no approximate coordinate or is neither fixed nor adjusted (sapgo
-computes no approximate coordinates and guesses no point types), a missing
+guesses no point types; approximate coordinates the file does not give are
+computed only by the simple constructions of ``_Reader.approximate``: along
+height differences and vectors, polar points from a bearing and a distance,
+intersections of two bearings; no resection, trilateration or traverse), a missing
 standard deviation, a ``<cov-mat>`` of the wrong size or not positive
 definite, directions of one station in two ``<obs>`` sets (sapgo has one
 orientation unknown per station), ``<dh>`` inside ``<obs>`` (removed in
@@ -909,6 +912,125 @@ class _Reader:
             raise self.fail("the covariance matrix is not positive definite", tag, line=line) from None
         return C
 
+    # approximate coordinates -----------------------------------------------------------
+    def approximate(self) -> None:
+        """Approximate coordinates of the points that the file gives none, as
+        gama-local computes them, by the simple constructions only: heights
+        carried along height differences and vertical components of vectors;
+        positions carried along vectors; polar points (a bearing from a known
+        station, from its direction set oriented on a known point, an azimuth or
+        an angle, and a horizontal distance, or a slope distance with the zenith
+        angle of the same line) and intersections of two bearings from known
+        stations; the height of a polar point from its zenith angle. Points
+        none of these reach are left without (and refused as before). Starting
+        values only: they change no converged result."""
+        pts = self.points
+        E = {k: (p.xy or p.cxy)[0] for k, p in pts.items() if (p.xy or p.cxy) is not None}
+        N = {k: (p.xy or p.cxy)[1] for k, p in pts.items() if (p.xy or p.cxy) is not None}
+        Z = {k: (p.z if p.z is not None else p.cz) for k, p in pts.items()
+             if p.z is not None or p.cz is not None}
+        missing_xy = [k for k in pts if k not in E]
+        missing_z = [k for k in pts if k not in Z]
+        if not missing_xy and not missing_z:
+            return
+        raws = self.raws
+        links: list[tuple[dict, str, str, float]] = []    # (component, from, to, to - from)
+        for r in raws:
+            if r.kind == "height difference":
+                links.append((Z, r.points[0], r.points[1], r.value))
+            elif r.kind in ("vector dx", "vector dy", "vector dz"):
+                links.append(({"vector dx": E, "vector dy": N, "vector dz": Z}[r.kind], r.points[0], r.points[1],
+                              r.value))
+        dist: dict[frozenset, float] = {}
+        zen: dict[tuple[str, str], _Raw] = {}
+        for r in raws:
+            if r.kind == "zenith angle" and len(r.points) == 2:
+                zen.setdefault(r.points, r)
+        for r in raws:
+            if r.kind == "distance":
+                dist.setdefault(frozenset(r.points), r.value)
+        for r in raws:
+            if r.kind == "slope distance" and r.points in zen and frozenset(r.points) not in dist:
+                dist[frozenset(r.points)] = r.value * math.sin(zen[r.points].value)
+
+        def known(k: str) -> bool:
+            return k in E and k in N
+
+        def bearing(a: str, b: str) -> float:
+            return math.atan2(E[b] - E[a], N[b] - N[a])
+
+        changed = True
+        while changed:
+            changed = False
+            for comp, a, b, d in links:
+                if a in comp and b not in comp:
+                    comp[b] = comp[a] + d
+                    changed = True
+                elif b in comp and a not in comp:
+                    comp[a] = comp[b] - d
+                    changed = True
+            # bearings from known stations to unknown points
+            rays: dict[str, list[tuple[str, float]]] = {}
+            orient: dict[str, float] = {}
+            for r in raws:
+                if r.kind == "direction" and known(r.points[0]) and known(r.points[1]) and r.points[0] not in orient:
+                    if r.points[0] != r.points[1]:
+                        orient[r.points[0]] = bearing(*r.points) - r.value
+            for r in raws:
+                s = r.points[0]
+                if not known(s):
+                    continue
+                if r.kind == "direction" and s in orient and not known(r.points[1]):
+                    rays.setdefault(r.points[1], []).append((s, orient[s] + r.value))
+                elif r.kind == "azimuth" and not known(r.points[1]):
+                    rays.setdefault(r.points[1], []).append((s, r.value))
+                elif r.kind == "angle":
+                    bs, fs = r.points[1], r.points[2]
+                    if known(bs) and not known(fs) and bs != s:
+                        rays.setdefault(fs, []).append((s, bearing(s, bs) + r.value))
+                    elif known(fs) and not known(bs) and fs != s:
+                        rays.setdefault(bs, []).append((s, bearing(s, fs) - r.value))
+            for t, rs in rays.items():
+                if known(t):
+                    continue
+                for s, az in rs:
+                    d = dist.get(frozenset((s, t)))
+                    if d is not None:
+                        E[t], N[t] = E[s] + d * math.sin(az), N[s] + d * math.cos(az)
+                        changed = True
+                        break
+                else:
+                    for i, (s1, a1) in enumerate(rs):
+                        for s2, a2 in rs[i + 1:]:
+                            if s1 == s2 or abs(math.sin(a2 - a1)) < 0.05:
+                                continue
+                            # s1 + u·(sin a1, cos a1) = s2 + v·(sin a2, cos a2)
+                            de, dn = E[s2] - E[s1], N[s2] - N[s1]
+                            u = (de * math.cos(a2) - dn * math.sin(a2)) / math.sin(a1 - a2)
+                            if u > 0:
+                                E[t], N[t] = E[s1] + u * math.sin(a1), N[s1] + u * math.cos(a1)
+                                changed = True
+                                break
+                        if known(t):
+                            break
+            for (s, t), r in zen.items():
+                if s in Z and t not in Z:
+                    sd = next((q for q in raws if q.kind == "slope distance" and q.points == (s, t)), None)
+                    if sd is not None:
+                        slope = sd.value
+                    elif frozenset((s, t)) in dist and known(s) and known(t):
+                        slope = dist[frozenset((s, t))] / max(math.sin(r.value), 1e-12)
+                    else:
+                        continue
+                    Z[t] = Z[s] + r.from_dh + slope * math.cos(r.value) - r.to_dh
+                    changed = True
+        for k in missing_xy:
+            if known(k):
+                pts[k].xy = (E[k], N[k])
+        for k in missing_z:
+            if k in Z:
+                pts[k].z = Z[k]
+
     # the network ---------------------------------------------------------------------
     def finish(self) -> KrummNetwork:
         net = KrummNetwork(path=self.path)
@@ -922,6 +1044,7 @@ class _Reader:
                     raise InputError(f"point {_show(pid)} is not defined by any <point id=...>", file=self.path,
                                      line=r.line, field=ref)
         net.ids = list(self.points)
+        self.approximate()
         coords = np.full((len(net.ids), 3), np.nan)
         for i, pid in enumerate(net.ids):
             p = self.points[pid]
@@ -966,8 +1089,9 @@ class _Reader:
                 name = "x, y" if cls == "xy" else "z"
                 have = (p.xy or p.cxy) is not None if cls == "xy" else (p.z is not None or p.cz is not None)
                 if not have:
-                    raise InputError(f"point {_show(pid)} has no approximate {name} (sapgo computes none; give them "
-                                     f"on its <point>), needed by the <{r.tag}> on line {r.line}", file=self.path,
+                    raise InputError(f"point {_show(pid)} has no approximate {name} (sapgo computes them only "
+                                     f"along height differences, vectors, polar points and intersections; give "
+                                     f"them on its <point>), needed by the <{r.tag}> on line {r.line}", file=self.path,
                                      line=p.line, field="<point id>")
                 if not (cls in p.fixed or cls in p.adjusted or cls in p.constrained):
                     raise InputError(f"point {_show(pid)}: {name} neither fixed nor adjusted (give fix= or adj=), "
