@@ -700,9 +700,6 @@ HOSTILE = {
     "cov-mat size": ('<point id="A" x="0" y="0" fix="xy"/><point id="B" x="1" y="0" adj="xy"/>\n'
                      '<obs><distance from="A" to="B" val="1"/>\n<cov-mat dim="2" band="0">1 1</cov-mat></obs>', 7,
                      "<cov-mat dim>"),
-    "two direction sets": ('<point id="A" x="0" y="0" fix="xy"/><point id="B" x="1" y="0" adj="xy"/>\n'
-                           '<obs from="A"><direction to="B" val="0" stdev="1"/></obs>\n'
-                           '<obs from="A"><direction to="B" val="0" stdev="1"/></obs>', 7, "one orientation"),
     "dh in obs": ('<point id="A" z="0" fix="z"/>\n<obs><dh from="A" to="B" val="1"/></obs>', 6, "0.91"),
     "text": ('<point id="A" x="0" y="0" fix="xy"/> stray words', 5, "not allowed in <points-observations>"),
     "no type": ('<point id="A" x="0" y="0" fix="xy"/>\n<point id="B" x="1" y="0"/>\n'
@@ -775,7 +772,7 @@ def _small() -> KrummNetwork:
     (lambda n: setattr(n, "extra_unknowns", ["scale"]), "additional unknown"),
     (lambda n: n.observations.append(KrummObservation("gravity", ("A", "B"), 1.0, 1.0, 9)), "'gravity'"),
     (lambda n: setattr(n, "fixed", {"A": {"x", "y"}, "B": {"x"}}), "fixed x without y"),
-    (lambda n: n.clusters.append(KrummCluster((2,), np.eye(1) * 1e-10, 7)), "directions of station 'A'"),
+    (lambda n: n.clusters.append(KrummCluster((2,), np.eye(1) * 1e-10, 7)), "directions of set 1 at station 'A'"),
     (lambda n: n.observations.append(KrummObservation("height difference", ("A", "B"), 1.0, 0.01, 9)) or
      n.clusters.append(KrummCluster((0, 4), np.eye(2) * 1e-4, 5)), "<height-differences> and <obs>"),
     (lambda n: setattr(n, "ids", ["A", "B b ", "C"]), "XML token"),
@@ -1036,3 +1033,57 @@ def test_approximate_unreachable_point_still_refused() -> None:
     body = _points("P", False) + f'\n<obs from="A"><distance to="P" val="{_dist("A", "P")}"/></obs>'
     with pytest.raises(InputError, match="no approximate x, y .*polar points and intersections"):
         parse_gama_xml(_approx_network(body), "approx.xml")
+
+
+def test_two_direction_sets_at_one_station_have_two_orientations(tmp_path):
+    """Gama's model: every <obs> with directions is a set with its own
+    orientation (a station observed in two sessions). Noise-free directions
+    with different set orientations adjust to the truth exactly, both
+    orientations are recovered, and the sets survive a round trip."""
+    from sapgo.io.gama_xml import gama_xml_text, read_gama_xml
+    from sapgo.io.krumm import krumm_problem
+    from sapgo.lsq import solve
+    pts = {"A": (0.0, 0.0), "B": (1000.0, 0.0), "C": (0.0, 1000.0), "D": (1000.0, 1000.0), "P": (400.0, 600.0)}
+    az = lambda a, b: math.atan2(pts[b][0] - pts[a][0], pts[b][1] - pts[a][1])  # noqa: E731
+    gon = lambda r: repr(round((r * 200 / math.pi) % 400, 12))  # noqa: E731
+    o1, o2 = 0.3, 1.7               # the two sets' orientations at P [rad]
+    set1 = "".join(f'<direction to="{t}" val="{gon(az("P", t) - o1)}" stdev="10"/>' for t in "AB")
+    set2 = "".join(f'<direction to="{t}" val="{gon(az("P", t) - o2)}" stdev="10"/>' for t in "CDA")
+    dist = "".join(f'<distance from="P" to="{t}" val="{math.dist(pts["P"], pts[t])!r}" stdev="1"/>' for t in "AB")
+    points = "".join(f'<point id="{k}" x="{v[1]}" y="{v[0]}" fix="xy"/>' for k, v in pts.items() if k != "P")
+    xml = (f'<gama-local xmlns="http://www.gnu.org/software/gama/gama-local"><network><points-observations>'
+           f'{points}<point id="P" x="603" y="397" adj="xy"/>\n<obs from="P">{set1}</obs>\n'
+           f'<obs from="P">{set2}</obs>\n<obs>{dist}</obs></points-observations></network></gama-local>')
+    f = tmp_path / "sets.xml"
+    f.write_text(xml)
+    net = read_gama_xml(f)
+    assert [o.direction_set for o in net.observations if o.kind == "direction"] == [0, 0, 1, 1, 1]
+    res = solve(krumm_problem(net))
+    assert res.problem.parameter_sets["orientations"].ids == ["P", "P (set 2)"]
+    np.testing.assert_allclose(res.values["points"][net.ids.index("P")], pts["P"], atol=1e-8)
+    o = np.mod(res.values["orientations"][:, 0], 2 * math.pi)
+    np.testing.assert_allclose(o, [o1, o2], atol=1e-10)
+    back = tmp_path / "back.xml"
+    back.write_text(gama_xml_text(net))
+    again = read_gama_xml(back)
+    assert [o.direction_set for o in again.observations] == [o.direction_set for o in net.observations]
+    assert gama_xml_text(again).count('<obs from="P">') == 2
+
+
+def test_sixty_seconds_reads_as_the_next_minute(tmp_path):
+    # GNU Gama's own inputs write rounded values such as 187-33-60.00.
+    from sapgo.io.gama_xml import read_gama_xml
+    base = ('<gama-local xmlns="http://www.gnu.org/software/gama/gama-local"><network><points-observations>'
+            '<point id="A" x="0" y="0" fix="xy"/><point id="B" x="100" y="0" adj="xy"/>'
+            '<point id="C" x="0" y="100" fix="xy"/>'
+            '<obs><angle from="A" bs="C" fs="B" val="{}" stdev="10"/><distance from="A" to="B" val="100" stdev="1"/>'
+            '</obs></points-observations></network></gama-local>')
+    a, b = tmp_path / "a.xml", tmp_path / "b.xml"
+    a.write_text(base.format("89-59-60.00"))
+    b.write_text(base.format("90-00-00"))
+    va = [o.value for o in read_gama_xml(a).observations if o.kind == "angle"]
+    vb = [o.value for o in read_gama_xml(b).observations if o.kind == "angle"]
+    assert va == pytest.approx(vb, abs=1e-15)
+    a.write_text(base.format("89-59-60.01"))
+    with pytest.raises(Exception, match="seconds at most 60"):
+        read_gama_xml(a)

@@ -63,7 +63,8 @@ other ``<parameters>`` attributes, ``epoch``  checked against the schema, then i
 ``<distance>``                                ``"distance"`` (horizontal) [m]
 ``<s-distance>``                              ``"slope distance"`` [m]
 ``<direction>`` in ``<obs from=S>``           ``"direction"``, one orientation unknown per
-                                              station
+                                              ``<obs>`` set (``direction_set`` 0, 1, … in
+                                              the order of the file, per station)
 ``<angle from bs fs>``                        ``"angle"``, ``points = (from, bs, fs)``
 ``<azimuth>``                                 ``"azimuth"``
 ``<z-angle>``                                 ``"zenith angle"``; a ``"vertical angle"`` e is
@@ -127,7 +128,7 @@ networks field by field, except for what the format cannot carry:
   Gama too);
 * the observations' ``unit``/``sigma_unit`` (those of the file read) and
   line numbers;
-* the order of observations where the directions of a station are not
+* the order of observations where the directions of a set are not
   consecutive (they are written in one ``<obs>``), of a cluster's members
   other than Gama's (vector dx, dy, dz; coordinates x, y, z), and of
   uncorrelated observed coordinates or vectors, which Gama needs in a
@@ -146,8 +147,7 @@ computed only by the simple constructions of ``_Reader.approximate``: along
 height differences and vectors, polar points from a bearing and a distance,
 intersections of two bearings; no resection, trilateration or traverse), a missing
 standard deviation, a ``<cov-mat>`` of the wrong size or not positive
-definite, directions of one station in two ``<obs>`` sets (sapgo has one
-orientation unknown per station), ``<dh>`` inside ``<obs>`` (removed in
+definite, ``<dh>`` inside ``<obs>`` (removed in
 gama-local.xsd 0.91), and any ``<!DOCTYPE>`` internal subset or entity
 (no entity is ever expanded or fetched: billion-laughs and external-entity
 documents stop at their declaration). On writing: networks with
@@ -389,6 +389,7 @@ class _Raw:
     to_dh: float = 0.0
     unit: str = "m"              # of the value and σ in the file, by the names of sapgo.io.krumm
     sigma_unit: str = "mm"
+    direction_set: int = 0       # of a direction: the <obs> set at its station (0, 1, …)
 
 
 #: Fields of KrummObservation beyond the basic ones (the units a report prints in).
@@ -426,7 +427,7 @@ class _Reader:
         self.raws: list[_Raw] = []
         self.clusters: list[KrummCluster] = []
         self.group: _Group | None = None
-        self.direction_sets: dict[str, int] = {}
+        self.direction_sets: dict[str, int] = {}      # station → sets read so far
         self.orientations: dict[str, float] = {}
 
     # errors -------------------------------------------------------------------
@@ -463,8 +464,10 @@ class _Reader:
         m = _DMS.fullmatch(t)
         if m:
             sign, d, mi, s = m.groups()
-            if float(mi) >= 60 or float(s) >= 60:
-                raise self.fail(f"{_show(text)}: minutes and seconds must be below 60", tag, attr)
+            # Exactly 60 seconds is what writers that round 59.999″ produce (GNU Gama's
+            # own test inputs hold 187-33-60.00, and Gama reads it as 187°34′): accepted.
+            if float(mi) >= 60 or float(s) > 60:
+                raise self.fail(f"{_show(text)}: minutes must be below 60 and seconds at most 60", tag, attr)
             # As the Krumm reader converts degrees, so that both give the same value.
             v = (float(d) + float(mi) / 60.0 + float(s) / 3600.0) * math.pi / 180.0
             return (-v if sign == "-" else v), True
@@ -855,12 +858,12 @@ class _Reader:
         if g.tag in ("coordinates", "vectors") and g.cov is None:
             raise self.fail(f"<{g.tag}> needs a <cov-mat>", g.tag, line=g.line)
         if g.has_directions:
-            first = self.direction_sets.get(g.station)
-            if first is not None:
-                raise self.fail(f"a second set of directions from station {_show(g.station)} (the first is in "
-                                f"the <obs> on line {first}): sapgo has one orientation unknown per station; put "
-                                "all of its directions in one <obs>", "obs", "from", line=g.line)
-            self.direction_sets[g.station] = g.line
+            # Each <obs> with directions is a set with an orientation of its own (Gama's model).
+            k_set = self.direction_sets.get(g.station, 0)
+            self.direction_sets[g.station] = k_set + 1
+            for r in g.raws:
+                if r.kind == "direction":
+                    r.direction_set = k_set
         start = len(self.raws)
         if g.cov is None:
             for r in g.raws:
@@ -971,17 +974,19 @@ class _Reader:
                     changed = True
             # bearings from known stations to unknown points
             rays: dict[str, list[tuple[str, float]]] = {}
-            orient: dict[str, float] = {}
+            orient: dict[tuple[str, int], float] = {}      # per direction set
             for r in raws:
-                if r.kind == "direction" and known(r.points[0]) and known(r.points[1]) and r.points[0] not in orient:
+                key = (r.points[0], r.direction_set)
+                if r.kind == "direction" and known(r.points[0]) and known(r.points[1]) and key not in orient:
                     if r.points[0] != r.points[1]:
-                        orient[r.points[0]] = bearing(*r.points) - r.value
+                        orient[key] = bearing(*r.points) - r.value
             for r in raws:
                 s = r.points[0]
                 if not known(s):
                     continue
-                if r.kind == "direction" and s in orient and not known(r.points[1]):
-                    rays.setdefault(r.points[1], []).append((s, orient[s] + r.value))
+                key = (s, r.direction_set)
+                if r.kind == "direction" and key in orient and not known(r.points[1]):
+                    rays.setdefault(r.points[1], []).append((s, orient[key] + r.value))
                 elif r.kind == "azimuth" and not known(r.points[1]):
                     rays.setdefault(r.points[1], []).append((s, r.value))
                 elif r.kind == "angle":
@@ -1057,7 +1062,8 @@ class _Reader:
         net.coordinates = coords
         units = {"unit", "sigma_unit"} <= _OBSERVATION_FIELDS
         net.observations = [KrummObservation(r.kind, r.points, r.value, r.sigma, r.line, r.from_dh, r.to_dh,
-                                             **({"unit": r.unit, "sigma_unit": r.sigma_unit} if units else {}))
+                                             **({"unit": r.unit, "sigma_unit": r.sigma_unit} if units else {}),
+                                             direction_set=r.direction_set)
                             for r in self.raws]
         net.clusters = self.clusters
         net.dimension = max(_KIND_DIMENSION[r.kind] for r in self.raws)
@@ -1323,6 +1329,8 @@ def _blocks(net: KrummNetwork) -> list[tuple[str, list[int], KrummCluster | None
         if len(stations) > 1:
             raise _refuse(net, "a cluster holds directions from several stations; Gama's <obs> has one",
                           cl.line or None)
+        if len({obs[i].direction_set for i in members if obs[i].kind == "direction"}) > 1:
+            raise _refuse(net, "a cluster holds directions of two sets; Gama's <obs> is one set", cl.line or None)
     blocks: list[tuple[str, list[int], KrummCluster | None]] = []
     direction_block: dict[str, int] = {}
     emitted: set[int] = set()
@@ -1335,21 +1343,22 @@ def _blocks(net: KrummNetwork) -> list[tuple[str, list[int], KrummCluster | None
                 blocks.append((_category(o.kind), list(cl.members), cl))
                 for j in cl.members:
                     if obs[j].kind == "direction":
-                        s = obs[j].points[0]
+                        s = (obs[j].points[0], obs[j].direction_set)
                         if direction_block.setdefault(s, len(blocks) - 1) != len(blocks) - 1:
-                            raise _refuse(net, f"the directions of station {_show(s)} are not all in one cluster "
-                                          "or all uncorrelated (one orientation per station)", obs[j].line)
+                            raise _refuse(net, f"the directions of set {obs[j].direction_set + 1} at station "
+                                          f"{_show(s[0])} are not all in one cluster or all uncorrelated (one "
+                                          "orientation per set)", obs[j].line)
             continue
         cat = _category(o.kind)
         if o.kind == "direction":
-            s = o.points[0]
+            s = (o.points[0], o.direction_set)
             k = direction_block.get(s)
             if k is None:
                 blocks.append(("obs", [i], None))
                 direction_block[s] = len(blocks) - 1
             elif blocks[k][2] is not None:
-                raise _refuse(net, f"the directions of station {_show(s)} are not all in one cluster or all "
-                              "uncorrelated (one orientation per station)", o.line)
+                raise _refuse(net, f"the directions of set {o.direction_set + 1} at station {_show(s[0])} are not "
+                              "all in one cluster or all uncorrelated (one orientation per set)", o.line)
             else:
                 blocks[k][1].append(i)
             continue

@@ -310,6 +310,11 @@ class KrummObservation:
     note : str
         How the observation was derived, where it is not the line as written
         (an angle to a reference point turned into an azimuth).
+    direction_set : int
+        Of a direction: which set at its station (0, 1, …) — each set has an
+        orientation unknown of its own. The Krumm format has one set per
+        station; gama-local XML one per ``<obs>`` (a station observed twice,
+        in two sessions, has two).
     """
 
     kind: str
@@ -322,6 +327,7 @@ class KrummObservation:
     unit: str | None = None
     sigma_unit: str | None = None
     note: str = ""
+    direction_set: int = 0
 
 
 @dataclass(frozen=True)
@@ -1887,6 +1893,12 @@ def _label(o: KrummObservation) -> str:
     return ("-" if o.kind in ("angle", "position angle") else "→").join(o.points)
 
 
+def orientation_id(station: str, direction_set: int = 0) -> str:
+    """Label of a direction set's orientation unknown: the station, and for a
+    station's second and later sets ``"station (set 2)"``, …"""
+    return station if direction_set == 0 else f"{station} (set {direction_set + 1})"
+
+
 def krumm_problem(network: KrummNetwork) -> Problem:
     """The least-squares problem of a network.
 
@@ -1894,7 +1906,8 @@ def krumm_problem(network: KrummNetwork) -> Problem:
     components :attr:`KrummNetwork.components`, ids as in the file; the
     ``fix`` components of ``[Datum]`` and the components no observation
     depends on (:func:`observed_components`) are held fixed); with directions,
-    ``"orientations"`` (one block per station, component ``"o"`` [rad],
+    ``"orientations"`` (one block per direction set — per station in the
+    Krumm format; ids by :func:`orientation_id` — component ``"o"`` [rad],
     initial values from ``[ApproximateOrientation]`` or from the approximate
     coordinates); with extra unknowns, ``"calibration"`` (blocks ``"scale"``
     and/or ``"additive constant"`` [m], component ``"value"``).
@@ -1924,16 +1937,19 @@ def krumm_problem(network: KrummNetwork) -> Problem:
 
     obs = net.observations
     directions = [o for o in obs if o.kind == "direction"]
-    stations = list(dict.fromkeys(o.points[0] for o in directions))
-    spos = {s: k for k, s in enumerate(stations)}
+    # One orientation unknown per direction set: (station, set).
+    sets = list(dict.fromkeys((o.points[0], o.direction_set) for o in directions))
+    spos = {s: k for k, s in enumerate(sets)}
     if directions:
         idx = np.array([pos[o.points[0]] for o in directions]), np.array([pos[o.points[1]] for o in directions])
-        o0 = approximate_orientations(values, idx[0], idx[1], np.array([spos[o.points[0]] for o in directions]),
-                                      np.array([o.value for o in directions]), len(stations))
-        for s, k in spos.items():
-            if s in net.orientations:
-                o0[k, 0] = net.orientations[s]
-        problem.add_parameters("orientations", o0, ids=stations, components=("o",))
+        o0 = approximate_orientations(values, idx[0], idx[1],
+                                      np.array([spos[o.points[0], o.direction_set] for o in directions]),
+                                      np.array([o.value for o in directions]), len(sets))
+        for (st, k_set), k in spos.items():
+            if k_set == 0 and st in net.orientations:
+                o0[k, 0] = net.orientations[st]
+        problem.add_parameters("orientations", o0, ids=[orientation_id(st, k_set) for st, k_set in sets],
+                               components=("o",))
     extra = {e.name: k for k, e in enumerate(net.extra_unknowns)}
     if extra:
         problem.add_parameters("calibration", np.array([[e.value] for e in net.extra_unknowns]),
@@ -1968,7 +1984,7 @@ def krumm_problem(network: KrummNetwork) -> Problem:
         elif kind in COORDINATE_KINDS:
             g = coordinate_group(idx[0], li[kind[-1]], val, sig, name=name, ids=ids)
         elif kind == "direction":
-            kset = np.array([spos[o.points[0]] for o in members], dtype=np.intp)
+            kset = np.array([spos[o.points[0], o.direction_set] for o in members], dtype=np.intp)
             g = direction_group(idx[0], idx[1], kset, val, sig, name=name, ids=ids)
         else:  # pragma: no cover - the reader makes no other kinds
             raise ValueError(f"unknown observation kind {kind!r}")
