@@ -689,7 +689,9 @@ class _Reader:
             g.from_dh = self.number("obs", "from_dh", a["from_dh"])
         if "orientation" in a:
             o = self.number("obs", "orientation", a["orientation"])
-            if g.station is not None:
+            # KrummNetwork.orientations holds the first set's (krumm_problem starts
+            # later sets from the coordinates).
+            if g.station is not None and g.station not in self.direction_sets:
                 # A starting value only; high precision is not needed.
                 xn = _x_north_gon(self.axes, self.left_handed)
                 h = 1.0 if self.left_handed else -1.0
