@@ -1087,3 +1087,87 @@ def test_sixty_seconds_reads_as_the_next_minute(tmp_path):
     a.write_text(base.format("89-59-60.01"))
     with pytest.raises(Exception, match="seconds at most 60"):
         read_gama_xml(a)
+
+
+# -- resection and distance intersection on reading -------------------------------------
+
+# True positions (east, north) for exact observations; A–D known, P unknown.
+_RES = {"A": (0.0, 0.0), "B": (800.0, 100.0), "C": (300.0, 900.0), "D": (-400.0, 600.0), "P": (250.0, 350.0)}
+
+
+def _res_bearing(a: str, b: str, pos: dict = _RES) -> float:
+    return math.atan2(pos[b][0] - pos[a][0], pos[b][1] - pos[a][1])
+
+
+def _res_network(obs: str, given: bool = False, pos: dict = _RES) -> bytes:
+    pts = "\n".join(f'<point id="{k}" x="{n!r}" y="{e!r}" fix="xy"/>' for k, (e, n) in pos.items() if k != "P")
+    e, n = pos["P"]
+    pts += f'\n<point id="P" {f"x={chr(34)}{n!r}{chr(34)} y={chr(34)}{e!r}{chr(34)} " if given else ""}adj="xy"/>'
+    return _approx_network(pts + "\n" + obs)
+
+
+def _res_set(targets: str, o: float, pos: dict = _RES) -> str:
+    return ('<obs from="P">' + "".join(f'<direction to="{t}" val="{_gon(_res_bearing("P", t, pos) - o)!r}"/>'
+                                       for t in targets) + "</obs>")
+
+
+def _res_adjusts_as_given(obs: str, pos: dict = _RES) -> None:
+    net = parse_gama_xml(_res_network(obs, pos=pos), "res.xml")
+    i = net.ids.index("P")
+    np.testing.assert_allclose(net.coordinates[i, :2], pos["P"], atol=1e-6)
+    res = solve(krumm_problem(net))
+    given = solve(krumm_problem(parse_gama_xml(_res_network(obs, True, pos), "res.xml")))
+    assert res.converged and given.converged
+    np.testing.assert_allclose(res.values["points"], given.values["points"], atol=1e-6)
+    np.testing.assert_allclose(res.values["points"][i], pos["P"], atol=1e-6)
+
+
+@pytest.mark.parametrize("targets", ["ABC", "ABCD", "DBAC"])
+@pytest.mark.parametrize("o", [0.0, 1.234, -2.9])
+def test_resection_recovers_the_station(targets: str, o: float) -> None:
+    # a station with a direction set to 3 or 4 known points, any orientation
+    _res_adjusts_as_given(_res_set(targets, o))
+
+
+def test_resection_from_chained_angles() -> None:
+    a = lambda b, f: _gon(_res_bearing("P", f) - _res_bearing("P", b))  # noqa: E731
+    _res_adjusts_as_given(f'<obs from="P"><angle bs="A" fs="B" val="{a("A", "B")!r}"/>'
+                          f'<angle bs="B" fs="C" val="{a("B", "C")!r}"/></obs>')
+
+
+def test_resection_skips_the_danger_circle() -> None:
+    # P on the circle through A, B, C: undetermined; D off it rescues the set
+    ring = {k: (500 * math.sin(t), 500 * math.cos(t)) for k, t in zip("ABCP", (0.1, 1.9, 4.0, 5.3))}
+    ring["D"] = (-1200.0, 300.0)
+    assert gx._resection([ring[t] for t in "ABC"], [_res_bearing("P", t, ring) for t in "ABC"]) is None
+    near = dict(ring, P=(ring["P"][0] * 1.001, ring["P"][1] * 1.001))
+    assert gx._resection([near[t] for t in "ABC"], [_res_bearing("P", t, near) for t in "ABC"]) is None
+    with pytest.raises(InputError) as e:
+        parse_gama_xml(_res_network(_res_set("ABC", 0.7, ring), pos=ring), "res.xml")
+    assert "\n" not in str(e.value) and "no approximate x, y" in str(e.value) and "resections" in str(e.value)
+    _res_adjusts_as_given(_res_set("ABCD", 0.7, ring), ring)
+
+
+def _res_dist(targets: str) -> str:
+    return "".join(f'<obs><distance from="P" to="{t}" val="{math.dist(_RES["P"], _RES[t])!r}"/></obs>'
+                   for t in targets)
+
+
+def test_distance_intersection_resolved_by_a_third_distance() -> None:
+    _res_adjusts_as_given(_res_dist("ABC"))
+
+
+def test_distance_intersection_resolved_by_a_direction() -> None:
+    # a bearing from C (its set oriented on D) to P; no distance C-P
+    ray = (f'<obs from="C"><direction to="D" val="0"/>'
+           f'<direction to="P" val="{_gon(_res_bearing("C", "P") - _res_bearing("C", "D"))!r}"/></obs>')
+    _res_adjusts_as_given(_res_dist("AB") + ray)
+    # or the angle between two known targets of P's own set
+    _res_adjusts_as_given(_res_dist("AB") + _res_set("CD", 0.4))
+
+
+def test_distance_intersection_unresolved_stays_refused() -> None:
+    with pytest.raises(InputError, match="no approximate x, y .*distance intersections") as e:
+        parse_gama_xml(_res_network(_res_dist("AB")), "res.xml")
+    assert "\n" not in str(e.value)
+    assert gx._circle_intersections((0.0, 0.0), 100.0, (300.0, 0.0), 100.0) is None   # circles apart

@@ -143,9 +143,16 @@ misplaced text, a second ``<network>``), a malformed number or a NaN or
 infinite one, a point referred to but never defined, an observed component
 that has no approximate coordinate or is neither fixed nor adjusted (sapgo
 guesses no point types; approximate coordinates the file does not give are
-computed only by the simple constructions of ``_Reader.approximate``: along
-height differences and vectors, polar points from a bearing and a distance,
-intersections of two bearings; no resection, trilateration or traverse), a missing
+computed only by the closed-form constructions of ``_Reader.approximate``:
+along height differences and vectors, polar points from a bearing and a
+distance, intersections of two bearings (also bearings back from the targets
+of a station whose set a known bearing orients), heights from zenith angles,
+resections from a direction set or chained angles to three or more known
+points (a triple near the danger circle is skipped), and distance
+intersections from two horizontal distances where a third distance, a
+bearing or an angle at the point decides between the two intersections
+(otherwise left unplaced, never guessed); no traverse and no iterative
+search), a missing
 standard deviation, a ``<cov-mat>`` of the wrong size or not positive
 definite, ``<dh>`` inside ``<obs>`` (removed in
 gama-local.xsd 0.91), and any ``<!DOCTYPE>`` internal subset or entity
@@ -919,16 +926,46 @@ class _Reader:
 
     # approximate coordinates -----------------------------------------------------------
     def approximate(self) -> None:
-        """Approximate coordinates of the points that the file gives none, as
-        gama-local computes them, by the simple constructions only: heights
-        carried along height differences and vertical components of vectors;
-        positions carried along vectors; polar points (a bearing from a known
-        station, from its direction set oriented on a known point, an azimuth or
-        an angle, and a horizontal distance, or a slope distance with the zenith
-        angle of the same line) and intersections of two bearings from known
-        stations; the height of a polar point from its zenith angle. Points
-        none of these reach are left without (and refused as before). Starting
-        values only: they change no converged result."""
+        """Approximate coordinates of the points that the file gives none, by
+        closed-form constructions, repeated until nothing changes (a point one
+        construction places feeds the others):
+
+        * heights carried along height differences and vertical components of
+          vectors; positions carried along vectors;
+        * polar points: a bearing from a known station (its direction set
+          oriented on a known point, an azimuth or an angle) and a horizontal
+          distance, or a slope distance with the zenith angle of the same line;
+          intersections of two bearings from known stations; the height of a
+          polar point from its zenith angle;
+
+        and where these place nothing more (so a network they complete gets
+        exactly the starting values it had before):
+
+        * the height of a point from a zenith angle and the horizontal distance
+          between the (placed) positions, either way along the line;
+        * back-bearings: an unknown station whose direction set (or angles)
+          contains a point the bearing to which is known (an azimuth from the
+          station, or a bearing from that point to the station) is oriented by
+          it, and its other known targets give bearings back to the station,
+          which then is a polar point or an intersection as above;
+        * resection (:func:`_resection`): an unknown station with a direction
+          set, or angles chained into one, to three or more known points, from
+          three of them (the best-spread triples first), solving for the
+          station and the set's orientation at once; a triple whose solution is
+          near the danger circle (the circle through the three targets, where
+          the station is undetermined) is skipped, and the first triple whose
+          station fits all the set's known targets within 0.02 rad is taken;
+        * distance intersection (:func:`_circle_intersections`): a point with
+          horizontal distances (given, from a slope distance and its zenith
+          angle, or from a slope distance and the two heights) to two known
+          points, a pair intersecting at 3° or more; of the two intersections,
+          the one that a third distance, a bearing to the point (as above) or
+          the angle between two known targets of the point's own direction set
+          or angles clearly favours, all such checks agreeing. Where nothing
+          decides, the point is left unplaced, not guessed.
+
+        Points none of these reach are left without (and refused as before).
+        Starting values only: they change no converged result."""
         pts = self.points
         E = {k: (p.xy or p.cxy)[0] for k, p in pts.items() if (p.xy or p.cxy) is not None}
         N = {k: (p.xy or p.cxy)[1] for k, p in pts.items() if (p.xy or p.cxy) is not None}
@@ -957,6 +994,43 @@ class _Reader:
         for r in raws:
             if r.kind == "slope distance" and r.points in zen and frozenset(r.points) not in dist:
                 dist[frozenset(r.points)] = r.value * math.sin(zen[r.points].value)
+        slopes: dict[frozenset, _Raw] = {}
+        for r in raws:
+            if r.kind == "slope distance" and r.points[0] != r.points[1]:
+                slopes.setdefault(frozenset(r.points), r)
+        # relative direction sets per station: {target: direction}, from <obs>
+        # sets and from angles chained through their common targets
+        rel: dict[str, list[dict[str, float]]] = {}
+        by_set: dict[tuple[str, int], dict[str, float]] = {}
+        angles: dict[str, list[tuple[str, str, float]]] = {}
+        for r in raws:
+            if r.kind == "direction" and r.points[0] != r.points[1]:
+                by_set.setdefault((r.points[0], r.direction_set), {}).setdefault(r.points[1], r.value)
+            elif r.kind == "angle" and len({*r.points}) == 3:
+                angles.setdefault(r.points[0], []).append((r.points[1], r.points[2], r.value))
+        for (s, _), d in by_set.items():
+            rel.setdefault(s, []).append(d)
+        for s, rest in angles.items():
+            rest = list(rest)
+            while rest:
+                b0, f0, v0 = rest.pop(0)
+                d = {b0: 0.0, f0: v0}
+                grown = True
+                while grown:
+                    grown = False
+                    for item in list(rest):
+                        b, f, v = item
+                        if b in d and f not in d:
+                            d[f] = d[b] + v
+                        elif f in d and b not in d:
+                            d[b] = d[f] - v
+                        elif not (b in d and f in d):
+                            continue
+                        rest.remove(item)
+                        grown = True
+                rel.setdefault(s, []).append(d)
+        azimuths = [(r.points[0], r.points[1], r.value) for r in raws
+                    if r.kind == "azimuth" and r.points[0] != r.points[1]]
 
         def known(k: str) -> bool:
             return k in E and k in N
@@ -964,16 +1038,21 @@ class _Reader:
         def bearing(a: str, b: str) -> float:
             return math.atan2(E[b] - E[a], N[b] - N[a])
 
-        changed = True
-        while changed:
-            changed = False
-            for comp, a, b, d in links:
-                if a in comp and b not in comp:
-                    comp[b] = comp[a] + d
-                    changed = True
-                elif b in comp and a not in comp:
-                    comp[a] = comp[b] - d
-                    changed = True
+        def wrap(a: float) -> float:
+            return (a + math.pi) % (2 * math.pi) - math.pi
+
+        def hdist(a: str, b: str) -> float | None:
+            d = dist.get(frozenset((a, b)))
+            if d is None and frozenset((a, b)) in slopes:
+                r = slopes[frozenset((a, b))]
+                s, t = r.points
+                if s in Z and t in Z:
+                    dz = (Z[t] + r.to_dh) - (Z[s] + r.from_dh)
+                    if abs(dz) < r.value:
+                        d = math.sqrt(r.value ** 2 - dz ** 2)
+            return d
+
+        def collect_rays() -> dict[str, list[tuple[str, float]]]:
             # bearings from known stations to unknown points
             rays: dict[str, list[tuple[str, float]]] = {}
             orient: dict[tuple[str, int], float] = {}      # per direction set
@@ -997,6 +1076,10 @@ class _Reader:
                         rays.setdefault(fs, []).append((s, bearing(s, bs) + r.value))
                     elif known(fs) and not known(bs) and fs != s:
                         rays.setdefault(bs, []).append((s, bearing(s, fs) - r.value))
+            return rays
+
+        def place(rays: dict[str, list[tuple[str, float]]]) -> bool:
+            changed = False
             for t, rs in rays.items():
                 if known(t):
                     continue
@@ -1020,8 +1103,24 @@ class _Reader:
                                 break
                         if known(t):
                             break
+            return changed
+
+        def heights(coordinates: bool) -> bool:
+            changed = False
             for (s, t), r in zen.items():
-                if s in Z and t not in Z:
+                if coordinates:
+                    if (s in Z) == (t in Z) or not (known(s) and known(t)):
+                        continue
+                    sd = next((q for q in raws if q.kind == "slope distance" and q.points == (s, t)), None)
+                    d = dist.get(frozenset((s, t)), math.hypot(E[t] - E[s], N[t] - N[s]))
+                    slope = sd.value if sd is not None else d / max(math.sin(r.value), 1e-12)
+                    dz = r.from_dh + slope * math.cos(r.value) - r.to_dh
+                    if s in Z:
+                        Z[t] = Z[s] + dz
+                    else:
+                        Z[s] = Z[t] - dz
+                    changed = True
+                elif s in Z and t not in Z:
                     sd = next((q for q in raws if q.kind == "slope distance" and q.points == (s, t)), None)
                     if sd is not None:
                         slope = sd.value
@@ -1031,6 +1130,120 @@ class _Reader:
                         continue
                     Z[t] = Z[s] + r.from_dh + slope * math.cos(r.value) - r.to_dh
                     changed = True
+            return changed
+
+        def back_rays(rays: dict[str, list[tuple[str, float]]]) -> dict[str, list[tuple[str, float]]]:
+            out: dict[str, list[tuple[str, float]]] = {}
+            for p in pts:
+                if known(p):
+                    continue
+                to = {}     # known bearings from p to known points
+                for s, az in rays.get(p, ()):
+                    to.setdefault(s, az + math.pi)
+                for s, t, az in azimuths:
+                    if s == p and known(t):
+                        to.setdefault(t, az)
+                extra = [(t, az + math.pi) for t, az in to.items() if not any(s == t for s, _ in rays.get(p, ()))]
+                for d in rel.get(p, ()):
+                    o = next((to[t] - v for t, v in d.items() if t in to), None)
+                    if o is None:
+                        continue
+                    extra += [(t, o + v + math.pi) for t, v in d.items()
+                              if known(t) and t not in to]
+                if extra:
+                    out[p] = rays.get(p, []) + extra
+            return out
+
+        def resect() -> bool:
+            changed = False
+            for p in pts:
+                if known(p):
+                    continue
+                for d in rel.get(p, ()):
+                    ks = [t for t in d if known(t) and t != p][:12]
+                    if len(ks) < 3:
+                        continue
+                    triples = []
+                    for i in range(len(ks)):
+                        for j in range(i + 1, len(ks)):
+                            for k in range(j + 1, len(ks)):
+                                a = sorted(d[t] % (2 * math.pi) for t in (ks[i], ks[j], ks[k]))
+                                gap = min(a[1] - a[0], a[2] - a[1], 2 * math.pi - a[2] + a[0])
+                                triples.append((-gap, (ks[i], ks[j], ks[k])))
+                    triples.sort(key=lambda g: g[0])
+                    for _, tri in triples:
+                        st = _resection([(E[t], N[t]) for t in tri], [d[t] for t in tri])
+                        if st is None:
+                            continue
+                        E[p], N[p] = st
+                        o = bearing(p, tri[0]) - d[tri[0]]
+                        if max(abs(wrap(bearing(p, t) - o - d[t])) for t in ks) < 0.02:
+                            changed = True
+                            break
+                        del E[p], N[p]
+                    if known(p):
+                        break
+            return changed
+
+        def trilaterate(rays: dict[str, list[tuple[str, float]]]) -> bool:
+            changed = False
+            for p in pts:
+                if known(p):
+                    continue
+                nbr = [(k, d) for k in pts if k != p and known(k) and (d := hdist(p, k)) is not None]
+                if len(nbr) < 2:
+                    continue
+                pairs = []
+                for i, (k1, d1) in enumerate(nbr):
+                    for k2, d2 in nbr[i + 1:]:
+                        cs = _circle_intersections((E[k1], N[k1]), d1, (E[k2], N[k2]), d2)
+                        if cs is not None:
+                            pairs.append((-cs[2], k1, k2, cs[0], cs[1]))
+                pairs.sort(key=lambda g: g[0])
+                for _, k1, k2, c1, c2 in pairs:
+                    votes = set()
+                    for k, d in nbr:
+                        if k not in (k1, k2):
+                            e = [abs(math.dist(c, (E[k], N[k])) - d) for c in (c1, c2)]
+                            if max(e) > max(0.05, 1e-3 * d) and min(e) < 0.3 * max(e):
+                                votes.add(e.index(min(e)))
+                    for s, az in rays.get(p, ()):
+                        e = [abs(wrap(math.atan2(c[0] - E[s], c[1] - N[s]) - az)) for c in (c1, c2)]
+                        if max(e) > 0.005 and min(e) < 0.3 * max(e):
+                            votes.add(e.index(min(e)))
+                    for dd in rel.get(p, ()):
+                        ts = [t for t in dd if known(t) and t != p]
+                        for t1, t2 in zip(ts, ts[1:]):
+                            e = [abs(wrap(math.atan2(E[t2] - c[0], N[t2] - c[1]) - math.atan2(E[t1] - c[0],
+                                 N[t1] - c[1]) - (dd[t2] - dd[t1]))) for c in (c1, c2)]
+                            if max(e) > 0.005 and min(e) < 0.3 * max(e):
+                                votes.add(e.index(min(e)))
+                    if len(votes) == 1:
+                        E[p], N[p] = (c1, c2)[votes.pop()]
+                        changed = True
+                        break
+            return changed
+
+        changed = True
+        while changed:
+            changed = False
+            for comp, a, b, d in links:
+                if a in comp and b not in comp:
+                    comp[b] = comp[a] + d
+                    changed = True
+                elif b in comp and a not in comp:
+                    comp[a] = comp[b] - d
+                    changed = True
+            rays = collect_rays()
+            changed = place(rays) or changed
+            changed = heights(False) or changed
+            if changed:
+                continue
+            # the constructions beyond gama-local's simple ones, only where those place nothing more
+            changed = heights(True) or place(back_rays(rays)) or resect()
+            if not changed:
+                rays.update(back_rays(rays))
+                changed = trilaterate(rays)
         for k in missing_xy:
             if known(k):
                 pts[k].xy = (E[k], N[k])
@@ -1098,8 +1311,9 @@ class _Reader:
                 have = (p.xy or p.cxy) is not None if cls == "xy" else (p.z is not None or p.cz is not None)
                 if not have:
                     raise InputError(f"point {_show(pid)} has no approximate {name} (sapgo computes them only "
-                                     f"along height differences, vectors, polar points and intersections; give "
-                                     f"them on its <point>), needed by the <{r.tag}> on line {r.line}", file=self.path,
+                                     f"along height differences, vectors, polar points and intersections, "
+                                     f"resections and distance intersections; give them on its <point>), needed by the "
+                                     f"<{r.tag}> on line {r.line}", file=self.path,
                                      line=p.line, field="<point id>")
                 if not (cls in p.fixed or cls in p.adjusted or cls in p.constrained):
                     raise InputError(f"point {_show(pid)}: {name} neither fixed nor adjusted (give fix= or adj=), "
@@ -1118,6 +1332,81 @@ class _Reader:
                 datum_line = datum_line or p.type_line
         net.datum_line = datum_line
         return net
+
+
+def _resection(targets: list[tuple[float, float]], directions: list[float]) -> tuple[float, float] | None:
+    """The station (east, north) from which three known points (east, north)
+    are seen in the given directions of one set (clockwise, radians, any
+    orientation), or None where the three do not determine it: the station on
+    or near the danger circle (the circle through the three points, or their
+    line), or directions no station fits.
+
+    Closed form: with complex positions w = north + i·east, a bearing is the
+    argument of a difference, and (w_k − p)·e^{−i d_k}·q is real for every
+    target k, where q = e^{−i o} for the set's orientation o. With m = p·q
+    this is linear and homogeneous in (q, m): three real equations in four
+    unknowns, whose null vector (by SVD, in coordinates centred and scaled on
+    the targets) gives p = m/q. The station is rejected where its bearings'
+    Jacobian (in east, north and orientation) is near singular — the danger
+    circle — measured as the position change per radian of the three
+    directions relative to the mean distance to the targets (above 10)."""
+    w = np.array([n + 1j * e for e, n in targets])
+    c = w.mean()
+    scale = float(np.max(np.abs(w - c)))
+    if not scale > 0:
+        return None
+    wn = (w - c) / scale
+    b = np.exp(-1j * np.asarray(directions, dtype=float))
+    a = wn * b
+    A = np.column_stack([a.imag, a.real, -b.imag, -b.real])
+    _, sv, vt = np.linalg.svd(A)
+    if not sv[-1] > 1e-10 * sv[0]:
+        return None
+    q, m = complex(vt[-1][0], vt[-1][1]), complex(vt[-1][2], vt[-1][3])
+    if abs(q) < 1e-6 * np.linalg.norm(vt[-1]):
+        return None
+    p = m / q
+    r = ((wn - p) * b * q).real
+    if not (np.all(r > 0) or np.all(r < 0)):
+        return None            # fits the lines of sight, not the directions
+    dw = wn - p
+    dist2 = np.abs(dw) ** 2
+    if not np.all(dist2 > 1e-12):
+        return None
+    # bearing atan2(east, north) of w_k − p: d/d(p.north, p.east) = (east, −north)/r²
+    J = np.column_stack([dw.imag / dist2, -dw.real / dist2, -np.ones(3)])
+    try:
+        inv = np.linalg.inv(J)
+    except np.linalg.LinAlgError:
+        return None
+    gain = np.linalg.norm(inv[:2], 2) / float(np.mean(np.sqrt(dist2)))
+    if not gain < 10.0:
+        return None
+    ps = c + scale * p
+    return float(ps.imag), float(ps.real)
+
+
+def _circle_intersections(k1: tuple[float, float], d1: float, k2: tuple[float, float], d2: float
+                          ) -> tuple[tuple[float, float], tuple[float, float], float] | None:
+    """The two intersections of the circles of radius d1 about k1 and d2
+    about k2 (east, north), and the sine of the angle at which the circles
+    cross; None where they do not meet (beyond 10⁻³ of the distances, as
+    noise can part tangent circles) or cross at under 3°."""
+    (e1, n1), (e2, n2) = k1, k2
+    base = math.hypot(e2 - e1, n2 - n1)
+    if not base > 0:
+        return None
+    a = (d1 * d1 - d2 * d2 + base * base) / (2 * base)
+    h2 = d1 * d1 - a * a
+    if h2 < -(1e-3 * (d1 + d2)) ** 2:
+        return None
+    h = math.sqrt(max(h2, 0.0))
+    sin_cross = base * h / (d1 * d2) if d1 > 0 and d2 > 0 else 0.0
+    if sin_cross < math.sin(math.radians(3.0)):
+        return None
+    ue, un = (e2 - e1) / base, (n2 - n1) / base
+    me, mn = e1 + a * ue, n1 + a * un
+    return (me + h * un, mn - h * ue), (me - h * un, mn + h * ue), sin_cross
 
 
 for _tag in _OBS_KINDS:
